@@ -1,0 +1,50 @@
+# shiprl: two commands on a fresh machine: `make train` (the main job) and `make test`.
+# The virtual environment lives in .venv/ inside the checkout. The pinned CPU torch is
+# installed first so that pip does not fetch a multi-GB CUDA build; override with e.g.
+#   make install TORCH_SPEC="torch==2.14.1"   or   TORCH_SPEC="torch --index-url ..."
+
+PYTHON     ?= python3
+VENV       ?= .venv
+TORCH_SPEC ?= torch==2.13.0
+ARGS       ?=
+BIN        := $(VENV)/bin
+STAMP      := $(VENV)/.installed
+
+.PHONY: install train test test-fast lint bench sweep figures report clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet $(TORCH_SPEC)
+	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+train: install  ## the main job: DDPG from random starts (see conf/config.yaml); ARGS=... overrides
+	$(BIN)/python -m shiprl $(ARGS)
+
+test: install  ## the whole suite, learning tests included
+	$(BIN)/python -m pytest $(ARGS)
+
+test-fast: install  ## the suite without the slow learning tests
+	$(BIN)/python -m pytest -m "not slow" $(ARGS)
+
+lint: install
+	$(BIN)/ruff check .
+
+bench: install  ## environment and optimisation throughput, printed as tables
+	$(BIN)/python -m shiprl.bench $(ARGS)
+
+sweep: install  ## the paper's sweep: 2 algorithms x 2 inits x 3 seeds, two jobs at a time
+	$(BIN)/python -m shiprl -m algo=ddpg,naf init=fixed,random seed=0,1,2 hydra/launcher=joblib $(ARGS)
+
+figures: install  ## figures for a run or multirun folder: make figures RUN=outputs/...
+	$(BIN)/python -m shiprl.plots $(RUN)
+
+report: install  ## Markdown table of a multirun folder: make report RUN=outputs/multirun/...
+	$(BIN)/python -m shiprl.report $(RUN)
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache build *.egg-info
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +

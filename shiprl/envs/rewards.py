@@ -1,0 +1,50 @@
+"""Reward definitions built on the dynamics' per-step outcome.
+
+Two forms of the task are offered:
+
+- ``"paper"``: equation (2), ``exp(-(angle / pi)^2)`` per step, plus a terminal
+  ``success_bonus`` when the gate is passed and minus a ``failure_penalty`` on leaving the
+  field. Every step pays a positive reward, so with a bonus of 0 (the literal paper reward) an
+  agent gains by circling instead of passing the gate ("the reward trap"). The default bonus
+  is ``1 / (1 - gamma) = 100`` for gamma 0.99: the discounted value of earning the maximum
+  step reward forever, which makes passing the gate the best outcome.
+- ``"time"``: -1 per step, 0 on the step that passes the gate, and minus ``failure_penalty``
+  on leaving the field; the return is minus the time to the gate.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from shiprl.envs.dynamics import StepResult
+
+REWARD_KINDS = ("paper", "time")
+
+
+@dataclass(frozen=True)
+class RewardParams:
+    kind: str = "paper"  # "paper" (equation 2 + terminal terms) or "time" (-1 per step)
+    success_bonus: float = 100.0  # added on the step that passes the gate
+    failure_penalty: float = 0.0  # subtracted on the step that leaves the field
+
+    def __post_init__(self) -> None:
+        if self.kind not in REWARD_KINDS:
+            raise ValueError(f"reward kind={self.kind!r} is invalid: expected one of {REWARD_KINDS}")
+        for name in ("success_bonus", "failure_penalty"):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name}={value!r} is invalid: expected a finite number >= 0")
+
+
+def step_reward(result: StepResult, params: RewardParams) -> torch.Tensor:
+    """The reward of one step, shape like ``result.gate_passed``, float like the state."""
+    passed = result.gate_passed.to(result.paper_reward.dtype)
+    failed = result.out_of_bounds.to(result.paper_reward.dtype)
+    if params.kind == "paper":
+        base = result.paper_reward
+    else:
+        base = passed - 1.0  # -1 a step, 0 on the step that reaches the gate
+    return base + params.success_bonus * passed - params.failure_penalty * failed
