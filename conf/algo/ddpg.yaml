@@ -1,0 +1,14 @@
+# DDPG (Lillicrap et al., 2016) with the paper's sizes; TorchRL's DDPGLoss.
+defaults:
+  - ddpg_schema
+name: ddpg                   # learner name (selects the trainer graph's loss and networks)
+gamma: 0.99                  # discount factor
+tau: 0.001                   # soft target update rate
+features: state              # network input: "state" (normalised state) or "gate" (+ gate bearing)
+clip_grad_norm: null         # gradient-norm clipping (null = none)
+actor_hidden: [200, 200]     # actor hidden layers (ReLU), tanh output
+critic_hidden: [400, 300]    # critic hidden layers; the action enters at the second one
+actor_lr: 1.0e-4             # actor learning rate (Adam)
+critic_lr: 1.0e-3            # critic learning rate (Adam)
+actor_final_init: 3.0e-3     # uniform init bound of the actor's last layer
+critic_final_init: 3.0e-4    # uniform init bound of the critic's last layer

@@ -1,0 +1,12 @@
+# NAF (Gu et al., 2016): one Q network with V, mu and L heads; shiprl's NAFLoss.
+defaults:
+  - naf_schema
+name: naf                    # learner name (selects the trainer graph's loss and networks)
+gamma: 0.99                  # discount factor
+tau: 0.001                   # soft target update rate
+features: state              # network input: "state" (normalised state) or "gate" (+ gate bearing)
+clip_grad_norm: 1.0          # gradient-norm clipping, guards against P blowing up (null = none)
+hidden: [200, 200]           # hidden layers (ReLU) shared by the V, mu and L heads
+lr: 1.0e-3                   # learning rate (Adam)
+final_init: 3.0e-4           # uniform init bound of the heads' last layers
+log_diag_clamp: 5.0          # |log diag(L)| is clamped to this, so P stays in [e^-10, e^10]

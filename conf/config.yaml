@@ -1,0 +1,75 @@
+# shiprl training configuration. Typed by shiprl/configs.py (ShipRLConfig); every value can
+# be overridden on the command line, e.g. `python -m shiprl algo=naf init=fixed seed=3`.
+defaults:
+  - shiprl_schema            # the typed schema: unknown keys and wrong types fail at start-up
+  - algo: ddpg               # learner: ddpg | naf  (conf/algo/*.yaml)
+  - init: random             # start states: fixed | random  (conf/init/*.yaml)
+  - optimizer: adam          # TorchRL's registered optimizer config (torch.optim.Adam)
+  - logger: csv              # TorchRL logger: csv | tensorboard | wandb | ... (if installed)
+  - _self_
+
+seed: 0                      # seeds torch, the environment's start states and the OU noise
+threads: 1                   # torch intra-op threads (1 measured fastest per job on 2 cores)
+
+env:
+  init: random               # set by the init group: "fixed" (50, 50, pi/2, 0) or "random"
+  num_ships: 16              # ships simulated in one batched environment
+  num_envs: 1                # batched environments stepped in series (SerialEnv when > 1)
+  params:                    # the paper's Table I, SI units
+    time_constant: 5.0       # T, s: turning-rate time constant
+    speed: 3.0               # V, m/s: constant forward speed
+    dt: 0.2                  # D, s: sampling interval, one Euler step per env step
+    field_size: 1000.0       # the field is [0, field_size]^2 m; leaving it fails the episode
+    gate_start: [850.0, 900.0]  # one end of the gate segment (x, y), m
+    gate_end: [950.0, 900.0]    # the other end of the gate segment, m
+    max_rate: 0.2617993877991494  # bound on the desired turning rate |r|, rad/s (15 deg/s)
+    max_steps: 5000          # time limit in steps (a truncation, values bootstrap)
+  reward:
+    kind: paper              # "paper": exp(-(angle/pi)^2) per step; "time": -1 per step
+    success_bonus: 100.0     # added when the gate is passed; 1/(1-gamma) beats circling forever
+    failure_penalty: 0.0     # subtracted when the ship leaves the field
+
+collector:
+  frames_per_batch: 1024     # ship-steps collected between optimisation phases
+  total_frames: 307200       # training length in ship-steps (frames), 300 batches
+  init_random_frames: 10240  # warm-up frames with uniform random actions (kept in the buffer)
+
+replay_buffer:               # TorchRL's TensorDictReplayBufferConfig
+  batch_size: 256            # transitions per optimisation step
+  storage:
+    max_size: 1000000        # replay capacity in transitions (LazyTensorStorage)
+
+optimizer:                   # TorchRL's AdamConfig; learning rates come from algo.*_lr / algo.lr
+  eps: 1.0e-8                # Adam epsilon (torch's default; TorchRL's config defaults to 1e-4)
+
+exploration:                 # Ornstein-Uhlenbeck noise on the normalised action a / max_rate
+  theta: 0.15                # mean reversion
+  sigma: 1.0                 # noise scale
+  dt: 1.0                    # time step of the discrete OU process (1 = the DDPG paper's form)
+  eps_init: 1.0              # initial multiplier of the noise
+  eps_end: 1.0               # final multiplier (equal to eps_init: no annealing)
+  annealing_frames: 100000   # frames over which the multiplier goes from eps_init to eps_end
+
+eval:                        # greedy (noise-free) evaluation of the current policy
+  every_frames: 20000        # periodic evaluation interval in frames (0 disables)
+  num_starts: 100            # random start states of the periodic evaluation (init=random)
+  final_num_starts: 1000     # random start states of the final evaluation in summary.json
+  seed: 12345                # seed of the evaluation start states (the same for every run)
+
+trainer:
+  updates_per_frame: 0.25    # optimisation steps per collected frame
+  log_every_frames: 1024     # interval of the logger's scalars, in frames
+  checkpoint_every_frames: 100000  # checkpoint interval in frames (one more at the end)
+  keep_checkpoints: 1        # newest checkpoints kept in checkpoints/
+  progress_bar: true         # tqdm progress bar on stderr
+  trajectory_stride: 10      # keep every n-th position of training episodes for the figures
+  figures: true              # write the run's figures at the end of training
+
+hydra:
+  job:
+    chdir: false             # runs resolve paths from where they were started
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}

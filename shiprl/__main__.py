@@ -1,0 +1,58 @@
+"""``python -m shiprl``: train a controller, configured by Hydra (conf/config.yaml).
+
+    python -m shiprl algo=ddpg init=random          # one run -> outputs/<date>/<time>/
+    python -m shiprl -m algo=ddpg,naf seed=0,1,2    # a sweep -> outputs/multirun/...
+    python -m shiprl --help                         # config groups and options
+    python -m shiprl --cfg job                      # print the composed config
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import sys
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+import shiprl.configs  # noqa: F401  (registers the structured configs)
+from shiprl.validation import ConfigError, validate_config
+
+log = logging.getLogger("shiprl")
+
+
+def _remove_empty_run(run_dir: Path) -> None:
+    """Remove a run folder that holds only what Hydra wrote before the run was refused."""
+    if run_dir.is_dir() and all(p.name in (".hydra", "__main__.log") for p in run_dir.iterdir()):
+        shutil.rmtree(run_dir)
+
+
+@hydra.main(version_base="1.3", config_path="pkg://shiprl.conf", config_name="config")
+def train(cfg: DictConfig) -> float:
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        validate_config(cfg)
+    except ConfigError as err:
+        _remove_empty_run(run_dir)
+        log.error("%s", err)
+        raise SystemExit(f"shiprl: bad configuration: {err}") from None
+    from shiprl.trainer import run
+
+    summary = run(cfg, run_dir)
+    log.info(
+        "%s/%s seed %d: success %.1f%% on %s, %d training episodes, %d frames, %.0f s -> %s",
+        cfg.algo.name, cfg.env.init, cfg.seed, 100 * summary["success_rate"],
+        summary["eval_starts"], summary["episodes"], summary["frames"], summary["wall_time_s"],
+        run_dir,
+    )
+    return summary["success_rate"]
+
+
+def main() -> None:
+    train()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,152 @@
+"""Typed structured configs, registered in Hydra's ConfigStore.
+
+The YAML files under ``conf/`` fill these schemas; Hydra checks every override against them,
+so a mistyped key or a wrong type fails at start-up with Hydra's own message. TorchRL's own
+registered configs are used where they fit (replay buffer and storage, optimizer, logger);
+the rest (the ship environment, the learners, OU exploration, the trainer's schedule) are ours.
+Value ranges (a negative learning rate, a batch larger than the buffer, ...) are checked by
+:func:`shiprl.validation.validate_config` before any work starts.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+# Importing this module registers TorchRL's config groups (logger, optimizer, replay_buffer,
+# storage, ...) in the ConfigStore.
+from torchrl.trainers.algorithms.configs import (
+    LazyTensorStorageConfig,
+    TensorDictReplayBufferConfig,
+)
+
+
+@dataclass
+class ShipParamsConfig:
+    """Mirror of :class:`shiprl.envs.ShipParams` (the paper's Table I)."""
+
+    time_constant: float = 5.0
+    speed: float = 3.0
+    dt: float = 0.2
+    field_size: float = 1000.0
+    gate_start: list[float] = field(default_factory=lambda: [850.0, 900.0])
+    gate_end: list[float] = field(default_factory=lambda: [950.0, 900.0])
+    max_rate: float = math.pi / 12
+    max_steps: int = 5000
+
+
+@dataclass
+class RewardConfig:
+    kind: str = "paper"
+    success_bonus: float = 100.0
+    failure_penalty: float = 0.0
+
+
+@dataclass
+class EnvConfig:
+    init: str = "random"
+    num_ships: int = 16
+    num_envs: int = 1
+    params: ShipParamsConfig = field(default_factory=ShipParamsConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+
+
+@dataclass
+class CollectorConfig:
+    frames_per_batch: int = 1024
+    total_frames: int = 307_200
+    init_random_frames: int = 10_240
+
+
+@dataclass
+class ExplorationConfig:
+    theta: float = 0.15
+    sigma: float = 1.0
+    dt: float = 1.0
+    eps_init: float = 1.0
+    eps_end: float = 1.0
+    annealing_frames: int = 100_000
+
+
+@dataclass
+class AlgoConfig:
+    """Fields shared by every learner."""
+
+    name: str = MISSING
+    gamma: float = 0.99
+    tau: float = 0.001
+    features: str = "state"
+    clip_grad_norm: float | None = None
+
+
+@dataclass
+class DDPGConfig(AlgoConfig):
+    name: str = "ddpg"
+    actor_hidden: list[int] = field(default_factory=lambda: [200, 200])
+    critic_hidden: list[int] = field(default_factory=lambda: [400, 300])
+    actor_lr: float = 1e-4
+    critic_lr: float = 1e-3
+    actor_final_init: float = 3e-3
+    critic_final_init: float = 3e-4
+
+
+@dataclass
+class NAFConfig(AlgoConfig):
+    name: str = "naf"
+    hidden: list[int] = field(default_factory=lambda: [200, 200])
+    lr: float = 1e-3
+    final_init: float = 3e-4
+    log_diag_clamp: float = 5.0
+    clip_grad_norm: float | None = 1.0
+
+
+@dataclass
+class EvalConfig:
+    every_frames: int = 20_000
+    num_starts: int = 100
+    final_num_starts: int = 1000
+    seed: int = 12345
+
+
+@dataclass
+class TrainerConfig:
+    updates_per_frame: float = 0.25
+    log_every_frames: int = 1024
+    checkpoint_every_frames: int = 100_000
+    keep_checkpoints: int = 1
+    progress_bar: bool = True
+    trajectory_stride: int = 10
+    figures: bool = True
+
+
+@dataclass
+class ShipRLConfig:
+    seed: int = 0
+    threads: int = 1
+    env: EnvConfig = field(default_factory=EnvConfig)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    replay_buffer: TensorDictReplayBufferConfig = field(
+        default_factory=lambda: TensorDictReplayBufferConfig(
+            storage=LazyTensorStorageConfig(max_size=1_000_000), batch_size=256
+        )
+    )
+    exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    algo: Any = MISSING
+    optimizer: Any = MISSING
+    logger: Any = MISSING
+
+
+def register_configs() -> None:
+    cs = ConfigStore.instance()
+    cs.store(name="shiprl_schema", node=ShipRLConfig)
+    cs.store(group="algo", name="ddpg_schema", node=DDPGConfig)
+    cs.store(group="algo", name="naf_schema", node=NAFConfig)
+
+
+register_configs()

@@ -1,0 +1,282 @@
+"""Trainer hooks: episode bookkeeping, greedy evaluation, exploration annealing, loss guards.
+
+Each hook is a :class:`torchrl.trainers.TrainerHookBase` with a ``state_dict``, registered as
+a trainer module so that TorchRL's ``Checkpoint`` saves it and a resumed run continues its
+metrics files without lost or repeated rows.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.trainers import DefaultOptimizationStepper, Trainer, TrainerHookBase
+
+from shiprl.rollout import rollout, summarize
+
+EPISODE_COLUMNS = ["episode", "frames", "return", "length", "success", "out_of_bounds",
+                   "timed_out"]
+EVAL_COLUMNS = ["frames", "episodes", "success_rate", "out_of_bounds_rate", "timeout_rate",
+                "mean_steps_to_gate", "mean_return"]
+
+
+class CsvTable:
+    """An append-only CSV file whose rows can be cut back to a checkpointed count."""
+
+    def __init__(self, path: Path, columns: list[str]):
+        self.path, self.columns = Path(path), columns
+        if not self.path.exists():
+            self.path.write_text(",".join(columns) + "\n")
+
+    def append(self, rows: list[list]) -> None:
+        if rows:
+            with self.path.open("a", newline="") as f:
+                csv.writer(f).writerows(rows)
+
+    def truncate(self, n_rows: int) -> None:
+        lines = self.path.read_text().splitlines(keepends=True)
+        self.path.write_text("".join(lines[: n_rows + 1]))
+
+
+class EpisodeRecorder(TrainerHookBase):
+    """Turns collected batches into per-episode rows (``episodes.csv``), logger scalars, the
+    progress-bar summary, and the subsampled paths of all training episodes
+    (``train_trajectories.npz``: ``xy`` [M, 2] and ``offsets`` [E + 1])."""
+
+    def __init__(self, run_dir: Path, stride: int = 10, window: int = 100):
+        self.table = CsvTable(Path(run_dir) / "episodes.csv", EPISODE_COLUMNS)
+        self.trajectory_file = Path(run_dir) / "train_trajectories.npz"
+        self.stride = stride
+        self.episodes = 0
+        self.recent_success: deque[float] = deque(maxlen=window)
+        self.recent_return: deque[float] = deque(maxlen=window)
+        self.paths: list[np.ndarray] = []
+        self._pending: dict[int, list[np.ndarray]] = {}
+        self.trainer: Trainer | None = None
+
+    def register(self, trainer: Trainer, name: str = "episode_recorder") -> None:
+        self.trainer = trainer
+        trainer.register_op("batch_process", self)
+        trainer.register_module(name, self)
+
+    def __call__(self, batch: TensorDictBase) -> TensorDictBase:
+        time_dim = batch.ndim - 1
+        flat = batch.reshape(-1, batch.shape[time_dim])  # [ships, T]
+        obs = flat["observation"][..., :2].cpu().numpy()
+        steps = flat["step_count"].squeeze(-1).cpu().numpy()
+        nxt = flat["next"]
+        done = nxt["done"].squeeze(-1).cpu().numpy()
+        frames = (self.trainer.collected_frames if self.trainer else 0) + batch.numel()
+        rows = []
+        for ship in range(flat.shape[0]):
+            keep = steps[ship] % self.stride == 0
+            start = 0
+            for t in np.nonzero(done[ship])[0]:
+                piece = obs[ship, start : t + 1][keep[start : t + 1]]
+                final = nxt["observation"][ship, t, :2].cpu().numpy()[None]
+                path = np.concatenate([*self._pending.pop(ship, []), piece, final])
+                self.paths.append(path.astype(np.float32))
+                success = bool(nxt["success"][ship, t])
+                out = bool(nxt["out_of_bounds"][ship, t])
+                ret = float(nxt["episode_reward"][ship, t])
+                length = int(nxt["step_count"][ship, t])
+                rows.append([self.episodes, frames, ret, length, int(success), int(out),
+                             int(not (success or out))])
+                self.recent_success.append(float(success))
+                self.recent_return.append(ret)
+                self.episodes += 1
+                start = t + 1
+            rest = obs[ship, start:][keep[start:]]
+            if len(rest):
+                self._pending.setdefault(ship, []).append(rest)
+        self.table.append(rows)
+        if rows and self.trainer is not None:
+            self.trainer._log(
+                log_pbar=True,
+                episodes=self.episodes,
+                success=float(np.mean(self.recent_success)),
+                episode_return=float(np.mean(self.recent_return)),
+            )
+        return batch
+
+    def save_trajectories(self) -> None:
+        lengths = [len(p) for p in self.paths]
+        offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        xy = np.concatenate(self.paths) if self.paths else np.zeros((0, 2), np.float32)
+        np.savez_compressed(self.trajectory_file, xy=xy.astype(np.float32), offsets=offsets)
+
+    def state_dict(self) -> dict:
+        lengths = torch.tensor([len(p) for p in self.paths], dtype=torch.int64)
+        xy = torch.from_numpy(np.concatenate(self.paths)) if self.paths else torch.zeros(0, 2)
+        return {
+            "episodes": self.episodes,
+            "recent_success": torch.tensor(list(self.recent_success)),
+            "recent_return": torch.tensor(list(self.recent_return)),
+            "path_lengths": lengths,
+            "path_xy": xy,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.episodes = int(state["episodes"])
+        self.recent_success.extend(state["recent_success"].tolist())
+        self.recent_return.extend(state["recent_return"].tolist())
+        xy = state["path_xy"].numpy()
+        bounds = np.concatenate([[0], np.cumsum(state["path_lengths"].numpy())])
+        self.paths = [xy[a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        self._pending = {}
+        self.table.truncate(self.episodes)
+
+
+class GreedyEvaluator(TrainerHookBase):
+    """Every ``every_frames`` frames, roll the noise-free policy from fixed evaluation starts;
+    rows go to ``evaluations.csv`` and the logger, and the first evaluation reaching
+    ``target`` success is remembered (episodes and frames it took)."""
+
+    def __init__(self, policy, starts: torch.Tensor, params, reward, run_dir: Path,
+                 every_frames: int, recorder: EpisodeRecorder, target: float = 0.9):
+        self.policy, self.starts, self.params, self.reward = policy, starts, params, reward
+        self.every_frames = every_frames
+        self.recorder = recorder
+        self.target = target
+        self.table = CsvTable(Path(run_dir) / "evaluations.csv", EVAL_COLUMNS)
+        self.rows = 0
+        self.last_frames = 0
+        self.first_target: dict = {"episode": None, "frames": None}
+        self.trainer: Trainer | None = None
+
+    def register(self, trainer: Trainer, name: str = "greedy_evaluator") -> None:
+        self.trainer = trainer
+        trainer.register_op("post_steps_log", self)
+        trainer.register_module(name, self)
+
+    def __call__(self, batch=None) -> None:
+        frames = self.trainer.collected_frames
+        if self.every_frames and frames - self.last_frames >= self.every_frames:
+            self.evaluate(frames)
+
+    def evaluate(self, frames: int) -> dict:
+        self.last_frames = frames
+        summary = summarize(rollout(self.policy, self.starts, self.params, self.reward))
+        episodes = self.recorder.episodes
+        self.table.append([[frames, episodes] + [summary[k] for k in EVAL_COLUMNS[2:]]])
+        self.rows += 1
+        if summary["success_rate"] >= self.target and self.first_target["frames"] is None:
+            self.first_target = {"episode": episodes, "frames": frames}
+        if self.trainer is not None:
+            self.trainer._log(**{f"eval/{k}": summary[k] for k in EVAL_COLUMNS[2:]
+                                 if not math.isnan(summary[k])})
+            self.trainer._log(log_pbar=True, eval_success=summary["success_rate"])
+        return summary
+
+    def state_dict(self) -> dict:
+        return {"rows": self.rows, "last_frames": self.last_frames,
+                "first_episode": -1 if self.first_target["episode"] is None
+                else self.first_target["episode"],
+                "first_frames": -1 if self.first_target["frames"] is None
+                else self.first_target["frames"]}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.rows, self.last_frames = int(state["rows"]), int(state["last_frames"])
+        ep, fr = int(state["first_episode"]), int(state["first_frames"])
+        self.first_target = {"episode": None if ep < 0 else ep, "frames": None if fr < 0 else fr}
+        self.table.truncate(self.rows)
+
+
+class ExplorationAnnealer(TrainerHookBase):
+    """Advances the OU module's noise multiplier by the frames of each batch."""
+
+    def __init__(self, ou_module):
+        self.ou = ou_module
+
+    def register(self, trainer: Trainer, name: str = "exploration_annealer") -> None:
+        self.trainer = trainer
+        trainer.register_op("post_steps", self)
+
+    def __call__(self) -> None:
+        self.ou.step(self.trainer.collector.frames_per_batch)
+        self.trainer._log(exploration_eps=float(self.ou.eps))
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        pass
+
+
+class RunClock(TrainerHookBase):
+    """Wall time of the run, accumulated across resumes."""
+
+    def __init__(self):
+        self.previous = 0.0
+        self.started = time.perf_counter()
+
+    def elapsed(self) -> float:
+        return self.previous + time.perf_counter() - self.started
+
+    def register(self, trainer: Trainer, name: str = "run_clock") -> None:
+        trainer.register_module(name, self)
+
+    def state_dict(self) -> dict:
+        return {"elapsed": self.elapsed()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.previous = float(state["elapsed"])
+        self.started = time.perf_counter()
+
+
+class LossLogger(TrainerHookBase):
+    """Logs the mean of each scalar loss entry over the optimisation steps of a batch."""
+
+    def register(self, trainer: Trainer, name: str = "loss_logger") -> None:
+        self.trainer = trainer
+        trainer.register_op("post_optim_complete_log", self)
+
+    def __call__(self, optim_count: int, losses: TensorDictBase) -> None:
+        values = {f"train/{k}": float(v.float().mean()) for k, v in losses.items()}
+        values["train/optim_steps"] = optim_count
+        self.trainer._log(**values)
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        pass
+
+
+class NonFiniteLossError(FloatingPointError):
+    """A loss or gradient norm became NaN or Inf."""
+
+
+class GuardedOptimizationStepper(DefaultOptimizationStepper):
+    """TorchRL's default stepper, refusing to apply a step whose loss is NaN or Inf."""
+
+    def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
+        losses = trainer.compute_loss(sub_batch)
+        for key, value in losses.items():
+            if key.startswith("loss") and not bool(torch.isfinite(value).all()):
+                raise NonFiniteLossError(
+                    f"{key}={float(value)} at optimisation step {trainer._optim_count} "
+                    f"(frame {trainer.collected_frames}): training stopped before applying "
+                    "it; try a smaller learning rate or algo.clip_grad_norm"
+                )
+        items = [v for k, v in losses.items() if k.startswith("loss")]
+        sum(items).backward()
+        grad_norm = self._compute_and_clip_grad_norm(
+            trainer.optimizer, trainer.clip_grad_norm, trainer.clip_norm
+        )
+        if not math.isfinite(grad_norm):
+            trainer.optimizer.zero_grad()
+            raise NonFiniteLossError(
+                f"gradient norm={grad_norm} at optimisation step {trainer._optim_count} "
+                f"(frame {trainer.collected_frames}): training stopped before applying it"
+            )
+        losses["grad_norm"] = torch.tensor(grad_norm)
+        trainer.optimizer.step()
+        trainer.optimizer.zero_grad()
+        return losses.detach()

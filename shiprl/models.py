@@ -1,0 +1,188 @@
+"""Networks of the paper's sizes: the DDPG actor and critic, and the NAF network.
+
+Every network takes the raw state (x, y, theta, theta_dot in SI units) and normalises it
+itself (:class:`StateFeatures`), so an exported policy needs nothing but torch. Actions are
+handled in normalised units inside the networks (a / max_rate in [-1, 1]); the actor's output
+is scaled back to rad/s.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from shiprl.envs.dynamics import ShipParams
+
+FEATURES = ("state", "gate")
+
+
+class StateFeatures(nn.Module):
+    """Raw state -> normalised features.
+
+    ``"state"``: (x, y) scaled to [-1, 1], sin and cos of the heading (no jump at +-pi), and
+    theta_dot / max_rate: the paper's state, normalised. ``"gate"`` adds the heading error
+    towards the gate centre (as sin, cos) and the distance to it, which makes the task easier
+    to learn from random starts.
+    """
+
+    def __init__(self, params: ShipParams, kind: str = "state"):
+        super().__init__()
+        if kind not in FEATURES:
+            raise ValueError(f"features={kind!r} is invalid: expected one of {FEATURES}")
+        self.kind = kind
+        self.use_gate = kind == "gate"
+        self.half = params.field_size / 2
+        self.max_rate = params.max_rate
+        self.gate_x, self.gate_y = params.gate_centre
+        self.out_features = 8 if self.use_gate else 5
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        x, y, theta, rate = state[..., 0], state[..., 1], state[..., 2], state[..., 3]
+        feats = [
+            x / self.half - 1.0,
+            y / self.half - 1.0,
+            torch.sin(theta),
+            torch.cos(theta),
+            rate / self.max_rate,
+        ]
+        if self.use_gate:
+            dx, dy = self.gate_x - x, self.gate_y - y
+            error = torch.atan2(dx, dy) - theta
+            feats += [torch.sin(error), torch.cos(error), torch.sqrt(dx * dx + dy * dy) / self.half]
+        return torch.stack(feats, -1)
+
+
+def _mlp(sizes: list[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
+        layers += [nn.Linear(n_in, n_out), nn.ReLU()]
+    return nn.Sequential(*layers)
+
+
+def _small_uniform(layer: nn.Linear, bound: float) -> nn.Linear:
+    nn.init.uniform_(layer.weight, -bound, bound)
+    nn.init.uniform_(layer.bias, -bound, bound)
+    return layer
+
+
+class DDPGActor(nn.Module):
+    """mu(s): 2 x 200 ReLU, tanh output scaled to the rate bound (rad/s)."""
+
+    def __init__(self, params: ShipParams, hidden=(200, 200), features: str = "state",
+                 final_init: float = 3e-3):
+        super().__init__()
+        self.features = StateFeatures(params, features)
+        self.body = _mlp([self.features.out_features, *hidden])
+        self.head = _small_uniform(nn.Linear(hidden[-1], 1), final_init)
+        self.max_rate = params.max_rate
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        return self.max_rate * torch.tanh(self.head(self.body(self.features(state))))
+
+
+class DDPGCritic(nn.Module):
+    """Q(s, a): 400 then 300 ReLU; the (normalised) action enters at the second hidden layer."""
+
+    def __init__(self, params: ShipParams, hidden=(400, 300), features: str = "state",
+                 final_init: float = 3e-4):
+        super().__init__()
+        self.features = StateFeatures(params, features)
+        self.first = nn.Linear(self.features.out_features, hidden[0])
+        self.second = nn.Linear(hidden[0] + 1, hidden[1])
+        self.head = _small_uniform(nn.Linear(hidden[1], 1), final_init)
+        self.max_rate = params.max_rate
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        h = torch.relu(self.first(self.features(state)))
+        h = torch.relu(self.second(torch.cat((h, action / self.max_rate), -1)))
+        return self.head(h)
+
+
+class NAFNetwork(nn.Module):
+    """One Q network with heads V(s), mu(s) (tanh) and the log-diagonal of L(s).
+
+    Q(s, a) = V(s) - 1/2 (a - mu)^T P (a - mu), P = L L^T, with L lower-triangular with exp
+    on its diagonal; a and mu in normalised units. The action is one-dimensional here, so
+    L is 1 x 1 and P = exp(2 * log_diag); the log-diagonal is clamped to
+    [-log_diag_clamp, log_diag_clamp] so P cannot blow up.
+    """
+
+    def __init__(self, params: ShipParams, hidden=(200, 200), features: str = "state",
+                 final_init: float = 3e-4, log_diag_clamp: float = 5.0):
+        super().__init__()
+        self.features = StateFeatures(params, features)
+        self.body = _mlp([self.features.out_features, *hidden])
+        self.value_head = _small_uniform(nn.Linear(hidden[-1], 1), final_init)
+        self.mu_head = _small_uniform(nn.Linear(hidden[-1], 1), final_init)
+        self.log_diag_head = _small_uniform(nn.Linear(hidden[-1], 1), final_init)
+        self.max_rate = params.max_rate
+        self.log_diag_clamp = log_diag_clamp
+
+    def heads(self, state: torch.Tensor):
+        """(V [..., 1], mu [..., 1] normalised, L [..., 1, 1])."""
+        h = self.body(self.features(state))
+        log_diag = self.log_diag_head(h).clamp(-self.log_diag_clamp, self.log_diag_clamp)
+        return self.value_head(h), torch.tanh(self.mu_head(h)), torch.exp(log_diag).unsqueeze(-1)
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor):
+        """(Q, V, mu in rad/s, L) for state-action pairs."""
+        value, mu, lower = self.heads(state)
+        q = value - 0.5 * advantage_quadratic(action / self.max_rate - mu, lower)
+        return q, value, mu * self.max_rate, lower
+
+
+def advantage_quadratic(diff: torch.Tensor, lower: torch.Tensor) -> torch.Tensor:
+    """(a - mu)^T P (a - mu) with P = L L^T, batched: diff [..., n], lower [..., n, n]."""
+    projected = torch.matmul(lower.transpose(-1, -2), diff.unsqueeze(-1)).squeeze(-1)
+    return (projected * projected).sum(-1, keepdim=True)
+
+
+class NAFStateValue(nn.Module):
+    """V(s) of a NAF network (shares its parameters), for the value estimator's target."""
+
+    def __init__(self, net: NAFNetwork):
+        super().__init__()
+        self.net = net
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        return self.net.heads(state)[0]
+
+
+class NAFQValue(nn.Module):
+    """Q(s, a), V(s) and mu(s) of a NAF network (shares its parameters)."""
+
+    def __init__(self, net: NAFNetwork):
+        super().__init__()
+        self.net = net
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor):
+        q, value, mu, _ = self.net(state, action)
+        return q, value, mu
+
+
+class NAFPolicy(nn.Module):
+    """The greedy NAF action mu(s) in rad/s (shares the network's parameters)."""
+
+    def __init__(self, net: NAFNetwork):
+        super().__init__()
+        self.net = net
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        return self.net.heads(state)[1] * self.net.max_rate
+
+
+def count_parameters(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+__all__ = [
+    "DDPGActor",
+    "DDPGCritic",
+    "NAFNetwork",
+    "NAFPolicy",
+    "NAFQValue",
+    "NAFStateValue",
+    "StateFeatures",
+    "advantage_quadratic",
+    "count_parameters",
+]

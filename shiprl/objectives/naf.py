@@ -1,0 +1,159 @@
+"""``NAFLoss``: Normalized Advantage Functions (Gu et al., 2016) as a TorchRL ``LossModule``.
+
+TorchRL ships no NAF loss. This one has the surface of TorchRL's own losses: tensordict keys
+configurable through ``set_keys``, target parameters (``target_q_network_params``) that
+:class:`torchrl.objectives.SoftUpdate` updates, and a value estimator (TD(0) by default)
+that builds ``y = r + gamma * (1 - terminated) * V'(s')``: terminal states do not bootstrap,
+truncated ones do.
+
+The Q network is a :class:`tensordict.nn.TensorDictModule` around
+:class:`shiprl.models.NAFQValue`, reading ``observation`` and ``action`` and writing
+``state_action_value``, ``state_value`` and ``loc`` (mu). The loss builds the V(s) module for
+the target itself, from the same parameters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
+from torchrl.objectives import LossModule
+from torchrl.objectives.utils import ValueEstimators, distance_loss
+
+from shiprl.models import NAFStateValue
+
+
+class NAFLoss(LossModule):
+    """NAF loss: ``(Q(s, a) - y)^2`` with ``y`` from the target network's V(s').
+
+    Args:
+        q_network: TensorDictModule wrapping :class:`shiprl.models.NAFQValue`.
+        loss_function: "l2" (default), "l1" or "smooth_l1".
+        delay_value: keep target parameters (updated by ``SoftUpdate``); default True.
+        reduction: "mean" (default), "sum" or "none".
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Tensordict keys, settable with ``set_keys``.
+
+        Attributes:
+            action: the action taken (input).
+            state_action_value: where Q(s, a) is written.
+            state_value: where V(s) is written (also the estimator's value key).
+            priority: where the squared TD error is written for prioritised replay.
+            reward, done, terminated: read under ``"next"``.
+        """
+
+        action: NestedKey = "action"
+        state_action_value: NestedKey = "state_action_value"
+        state_value: NestedKey = "state_value"
+        priority: NestedKey = "td_error"
+        reward: NestedKey = "reward"
+        done: NestedKey = "done"
+        terminated: NestedKey = "terminated"
+
+    tensor_keys: _AcceptedKeys
+    default_keys = _AcceptedKeys
+    default_value_estimator = ValueEstimators.TD0
+    out_keys = ["loss_value", "pred_value", "target_value", "state_value", "td_error"]
+
+    q_network: TensorDictModule
+    q_network_params: TensorDictParams
+    target_q_network_params: TensorDictParams
+
+    def __init__(
+        self,
+        q_network: TensorDictModule,
+        *,
+        loss_function: str = "l2",
+        delay_value: bool = True,
+        reduction: str = "mean",
+    ):
+        super().__init__()
+        self.loss_function = loss_function
+        self.reduction = reduction
+        self.delay_value = delay_value
+        self.observation_keys = [k for k in q_network.in_keys if k != self.tensor_keys.action]
+        self.convert_to_functional(q_network, "q_network", create_target_params=delay_value)
+        # V(s) shares the Q network's parameter layout ("module.net.*"), so the target
+        # parameters can be swapped into it by the value estimator.
+        self.__dict__["state_value_network"] = TensorDictModule(
+            NAFStateValue(self.q_network.module.net),
+            in_keys=self.observation_keys,
+            out_keys=[self.tensor_keys.state_value],
+        )
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        if self._value_estimator is not None:
+            self._value_estimator.set_keys(
+                value=self.tensor_keys.state_value,
+                reward=self.tensor_keys.reward,
+                done=self.tensor_keys.done,
+                terminated=self.tensor_keys.terminated,
+            )
+        if hasattr(self, "state_value_network"):
+            self.state_value_network.out_keys = [self.tensor_keys.state_value]
+
+    def make_value_estimator(self, value_type: ValueEstimators = None, **hyperparams):
+        from torchrl.objectives.utils import default_value_kwargs
+        from torchrl.objectives.value import TD0Estimator, TD1Estimator, TDLambdaEstimator
+
+        if value_type is None:
+            value_type = self.default_value_estimator
+        self.value_type = value_type
+        kwargs = dict(default_value_kwargs(value_type))
+        kwargs.update(hyperparams)
+        classes = {
+            ValueEstimators.TD0: TD0Estimator,
+            ValueEstimators.TD1: TD1Estimator,
+            ValueEstimators.TDLambda: TDLambdaEstimator,
+        }
+        if value_type not in classes:
+            raise NotImplementedError(
+                f"value_type={value_type} is not supported by NAFLoss: expected one of "
+                f"{list(classes)}"
+            )
+        self._value_estimator = classes[value_type](
+            value_network=self.state_value_network, **kwargs
+        )
+        self._forward_value_estimator_keys()
+        return self
+
+    @property
+    def in_keys(self):
+        keys = {*self.q_network.in_keys}
+        keys |= {("next", k) for k in self.observation_keys}
+        keys |= {("next", self.tensor_keys.reward), ("next", self.tensor_keys.done),
+                 ("next", self.tensor_keys.terminated)}
+        return sorted(keys, key=str)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        td = tensordict.select(*self.q_network.in_keys, strict=False).detach()
+        with self.q_network_params.to_module(self.q_network, preserve_module_state=False):
+            td = self.q_network(td)
+        pred = td.get(self.tensor_keys.state_action_value).squeeze(-1)
+        target_params = (
+            self.target_q_network_params if self.delay_value else self.q_network_params.detach()
+        )
+        target = self.value_estimator.value_estimate(
+            tensordict, target_params=target_params
+        ).squeeze(-1).detach()
+        loss = distance_loss(pred, target, loss_function=self.loss_function)
+        if self.reduction == "mean":
+            loss = loss.mean()
+        elif self.reduction == "sum":
+            loss = loss.sum()
+        td_error = (pred - target).detach().pow(2)
+        tensordict.set(self.tensor_keys.priority, td_error, inplace=True)
+        return TensorDict(
+            loss_value=loss,
+            pred_value=pred.detach().mean(),
+            target_value=target.mean(),
+            state_value=td.get(self.tensor_keys.state_value).detach().mean(),
+            td_error=td_error.mean(),
+            batch_size=[],
+        )

@@ -1,0 +1,120 @@
+"""Value checks of a composed config, run before any work starts.
+
+Hydra's schema already rejects unknown keys and wrong types; this catches values of the
+right type that make no sense (a negative learning rate, a batch larger than the buffer).
+Each error names the key, its value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+
+from omegaconf import DictConfig
+
+from shiprl.envs import RewardParams, ShipParams
+from shiprl.envs.ship_env import INITS
+from shiprl.models import FEATURES
+
+ALGOS = ("ddpg", "naf")
+
+
+class ConfigError(ValueError):
+    """A configuration value is out of its allowed range."""
+
+
+def _check(ok: bool, key: str, value, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"{key}={value!r} is invalid: expected {allowed}")
+
+
+def _positive(cfg: DictConfig, key: str, allow_zero: bool = False) -> None:
+    value = _get(cfg, key)
+    ok = isinstance(value, int | float) and math.isfinite(value)
+    ok = ok and (value >= 0 if allow_zero else value > 0)
+    _check(ok, key, value, "a finite number >= 0" if allow_zero else "a finite number > 0")
+
+
+def _get(cfg: DictConfig, key: str):
+    node = cfg
+    for part in key.split("."):
+        node = node[part]
+    return node
+
+
+def ship_params(cfg: DictConfig) -> ShipParams:
+    p = cfg.env.params
+    try:
+        return ShipParams(
+            time_constant=p.time_constant, speed=p.speed, dt=p.dt, field_size=p.field_size,
+            gate_start=tuple(p.gate_start), gate_end=tuple(p.gate_end), max_rate=p.max_rate,
+            max_steps=p.max_steps,
+        )
+    except ValueError as err:
+        raise ConfigError(f"env.params.{err}") from None
+
+
+def reward_params(cfg: DictConfig) -> RewardParams:
+    r = cfg.env.reward
+    try:
+        return RewardParams(kind=r.kind, success_bonus=r.success_bonus,
+                            failure_penalty=r.failure_penalty)
+    except ValueError as err:
+        raise ConfigError(f"env.reward.{err}") from None
+
+
+def validate_config(cfg: DictConfig) -> None:
+    """Raise :class:`ConfigError` for the first out-of-range value of ``cfg``."""
+    _check(cfg.algo.name in ALGOS, "algo.name", cfg.algo.name, f"one of {ALGOS}")
+    _check(cfg.env.init in INITS, "env.init", cfg.env.init, f"one of {INITS}")
+    ship_params(cfg)
+    reward_params(cfg)
+    _check(cfg.threads >= 1, "threads", cfg.threads, "an integer >= 1")
+    _check(cfg.seed >= 0, "seed", cfg.seed, "an integer >= 0")
+    _check(cfg.env.num_ships >= 1, "env.num_ships", cfg.env.num_ships, "an integer >= 1")
+    _check(cfg.env.num_envs >= 1, "env.num_envs", cfg.env.num_envs, "an integer >= 1")
+    ships = cfg.env.num_ships * cfg.env.num_envs
+    fpb = cfg.collector.frames_per_batch
+    _check(fpb >= ships and fpb % ships == 0, "collector.frames_per_batch", fpb,
+           f"a positive multiple of env.num_ships x env.num_envs = {ships}")
+    _check(cfg.collector.total_frames >= fpb, "collector.total_frames",
+           cfg.collector.total_frames, f"an integer >= collector.frames_per_batch = {fpb}")
+    _check(cfg.collector.init_random_frames >= 0, "collector.init_random_frames",
+           cfg.collector.init_random_frames, "an integer >= 0")
+    capacity = cfg.replay_buffer.storage.max_size
+    _check(isinstance(capacity, int) and capacity >= 1, "replay_buffer.storage.max_size",
+           capacity, "an integer >= 1")
+    batch = cfg.replay_buffer.batch_size
+    _check(isinstance(batch, int) and 1 <= batch <= capacity, "replay_buffer.batch_size", batch,
+           f"an integer in [1, replay_buffer.storage.max_size = {capacity}]")
+    algo = cfg.algo
+    _check(0 < algo.gamma < 1, "algo.gamma", algo.gamma, "a number in (0, 1)")
+    _check(0 < algo.tau <= 1, "algo.tau", algo.tau, "a number in (0, 1]")
+    _check(algo.features in FEATURES, "algo.features", algo.features, f"one of {FEATURES}")
+    if algo.clip_grad_norm is not None:
+        _positive(cfg, "algo.clip_grad_norm")
+    lr_keys = ("actor_lr", "critic_lr") if algo.name == "ddpg" else ("lr",)
+    for key in lr_keys:
+        _positive(cfg, f"algo.{key}")
+    hidden_keys = ("actor_hidden", "critic_hidden") if algo.name == "ddpg" else ("hidden",)
+    for key in hidden_keys:
+        sizes = list(algo[key])
+        expected = 2 if key == "critic_hidden" else None
+        ok = len(sizes) >= 1 and all(s >= 1 for s in sizes)
+        ok = ok and (expected is None or len(sizes) == expected)
+        _check(ok, f"algo.{key}", sizes,
+               "exactly 2 positive layer sizes" if expected else "one or more positive sizes")
+    if algo.name == "naf":
+        _positive(cfg, "algo.log_diag_clamp")
+    for key in ("theta", "sigma", "dt", "eps_init", "annealing_frames"):
+        _positive(cfg, f"exploration.{key}", allow_zero=key in ("sigma", "eps_init"))
+    _positive(cfg, "exploration.eps_end", allow_zero=True)
+    _check(cfg.exploration.eps_end <= cfg.exploration.eps_init, "exploration.eps_end",
+           cfg.exploration.eps_end, f"a number <= exploration.eps_init = {cfg.exploration.eps_init}")
+    _positive(cfg, "trainer.updates_per_frame", allow_zero=True)
+    for key in ("log_every_frames", "checkpoint_every_frames", "keep_checkpoints",
+                "trajectory_stride"):
+        _positive(cfg, f"trainer.{key}")
+    _positive(cfg, "eval.every_frames", allow_zero=True)
+    for key in ("num_starts", "final_num_starts"):
+        _positive(cfg, f"eval.{key}")
+    _positive(cfg, "optimizer.eps")
