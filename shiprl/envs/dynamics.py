@@ -63,7 +63,9 @@ class ShipParams:
         _require_positive("field_size", self.field_size, "metres")
         _require_positive("max_rate", self.max_rate, "rad/s")
         if isinstance(self.max_steps, bool) or int(self.max_steps) != self.max_steps:
-            raise ValueError(f"max_steps={self.max_steps!r} is invalid: expected a positive integer")
+            raise ValueError(
+                f"max_steps={self.max_steps!r} is invalid: expected a positive integer"
+            )
         if self.max_steps < 1:
             raise ValueError(f"max_steps={self.max_steps} is invalid: expected an integer >= 1")
         for name in ("gate_start", "gate_end"):

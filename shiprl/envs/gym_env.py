@@ -20,7 +20,7 @@ from gymnasium import spaces
 
 from shiprl.envs.dynamics import ShipParams, transition
 from shiprl.envs.rewards import RewardParams, step_reward
-from shiprl.envs.ship_env import INITS, sample_starts
+from shiprl.envs.ship_env import INITS, sample_starts, validated_starts
 
 
 class ShipSteeringGymEnv(gym.Env):
@@ -39,7 +39,9 @@ class ShipSteeringGymEnv(gym.Env):
         if init not in INITS:
             raise ValueError(f"init={init!r} is invalid: expected one of {INITS}")
         if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode={render_mode!r} is invalid: expected None or 'rgb_array'")
+            raise ValueError(
+                f"render_mode={render_mode!r} is invalid: expected None or 'rgb_array'"
+            )
         if params is None:
             params = ShipParams(**param_overrides)
         elif param_overrides:
@@ -79,7 +81,12 @@ class ShipSteeringGymEnv(gym.Env):
                     f"options['state']={state.tolist()} is invalid: expected 4 finite numbers "
                     "(x, y, theta, theta_dot)"
                 )
-            self._state = torch.from_numpy(state.copy()).reshape(1, 4)
+            # the same checks as ShipSteeringEnv.reset_to: inside the field, rate within the
+            # bound, theta wrapped to [-pi, pi) (so the observation lies in the space)
+            self._state = validated_starts(
+                torch.from_numpy(state.copy()).reshape(1, 4), self.params, 1,
+                name="options['state']",
+            )
         else:
             self._state = sample_starts(1, self.init, self.params, self._generator)
         self._steps = 0

@@ -32,7 +32,9 @@ class RewardParams:
 
     def __post_init__(self) -> None:
         if self.kind not in REWARD_KINDS:
-            raise ValueError(f"reward kind={self.kind!r} is invalid: expected one of {REWARD_KINDS}")
+            raise ValueError(
+                f"reward kind={self.kind!r} is invalid: expected one of {REWARD_KINDS}"
+            )
         for name in ("success_bonus", "failure_penalty"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:

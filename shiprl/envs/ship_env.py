@@ -58,6 +58,35 @@ def sample_starts(
     return starts
 
 
+def validated_starts(
+    given, params: ShipParams, n: int, dtype=torch.float32, device=None, name="start_state"
+) -> torch.Tensor:
+    """Given start states as a ``[n, 4]`` tensor, theta wrapped to [-pi, pi).
+
+    Raises ``ValueError`` for a wrong shape, a non-finite value, a position outside the field
+    or a turning rate beyond the bound.
+    """
+    p = params
+    given = torch.as_tensor(given, dtype=dtype, device=device)
+    if given.shape != (n, 4):
+        raise ValueError(
+            f"{name} has shape {tuple(given.shape)}: expected ({n}, 4) rows of "
+            "(x, y, theta, theta_dot)"
+        )
+    x, y, theta, rate = given.unbind(-1)
+    inside = (x >= 0) & (x <= p.field_size) & (y >= 0) & (y <= p.field_size)
+    ok = torch.isfinite(given).all(-1) & inside & (rate.abs() <= p.max_rate + 1e-6)
+    if not bool(ok.all()):
+        row = int((~ok).nonzero()[0])
+        raise ValueError(
+            f"{name} row {row} = {given[row].tolist()} is invalid: expected x, y in "
+            f"[0, {p.field_size}] m and |theta_dot| <= {p.max_rate:.6f} rad/s, all finite"
+        )
+    # wrap only what lies outside [-pi, pi): wrapping rounds, and in-range values stay exact
+    theta = torch.where((theta >= -math.pi) & (theta < math.pi), theta, wrap_angle(theta))
+    return torch.stack((x, y, theta, rate.clamp(-p.max_rate, p.max_rate)), -1)
+
+
 class ShipSteeringEnv(EnvBase):
     """The ship-steering task of Miller, Sutton & Werbos as used by Tuyen et al. (2017).
 
@@ -159,33 +188,19 @@ class ShipSteeringEnv(EnvBase):
         )
 
     def _validated_starts(self, given: torch.Tensor) -> torch.Tensor:
-        n, p = self.batch_size[0], self.params
-        given = torch.as_tensor(given, dtype=self.dtype, device=self.device)
-        if given.shape != (n, 4):
-            raise ValueError(
-                f"start_state has shape {tuple(given.shape)}: expected ({n}, 4) rows of "
-                "(x, y, theta, theta_dot)"
-            )
-        x, y, theta, rate = given.unbind(-1)
-        inside = (x >= 0) & (x <= p.field_size) & (y >= 0) & (y <= p.field_size)
-        ok = torch.isfinite(given).all(-1) & inside & (rate.abs() <= p.max_rate + 1e-6)
-        if not bool(ok.all()):
-            row = int((~ok).nonzero()[0])
-            raise ValueError(
-                f"start_state row {row} = {given[row].tolist()} is invalid: expected x, y in "
-                f"[0, {p.field_size}] m and |theta_dot| <= {p.max_rate:.6f} rad/s, all finite"
-            )
-        return torch.stack((x, y, wrap_angle(theta), rate), -1)
+        return validated_starts(given, self.params, self.batch_size[0], self.dtype, self.device)
 
     def reset_to(self, states: torch.Tensor) -> TensorDictBase:
         """Reset every ship to the given start states ``[N, 4]`` (x, y, theta, theta_dot)."""
+        states = self._validated_starts(states)  # a wrong shape is a ValueError, not a TD error
         return self.reset(TensorDict(start_state=states, batch_size=self.batch_size,
                                      device=self.device))
 
     # ------------------------------------------------------------------ step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         state = tensordict.get("observation")
-        result = transition(state, tensordict.get("action"), self.params)
+        action = tensordict.get("action").to(state.dtype)  # a float64 action must not leak
+        result = transition(state, action, self.params)
         steps = tensordict.get("step_count") + 1
         success = result.gate_passed.unsqueeze(-1)
         out = result.out_of_bounds.unsqueeze(-1)
