@@ -1,0 +1,210 @@
+"""Throughput benchmarks: ``python -m shiprl.bench [--section env] [--sizes 1,16] [--repeats 5]``.
+
+Each section is a function ``(args) -> None`` that prints its own table, registered in
+:data:`SECTIONS` by name (use :func:`section` as a decorator to add one); ``main()`` runs the
+requested sections, all of them by default.
+
+Section ``env``: environment frames per second (one frame = one ship-step) for N ships at once,
+
+- ``env.step``: a Python loop of ``env.step`` with a random action, taking ``["next"]``;
+- ``env.rollout``: ``env.rollout(T, break_when_any_done=False)`` (random policy, auto-reset);
+- ``Collector``: ``torchrl.collectors.Collector`` with ``policy=None`` (random policy),
+  ``frames_per_batch = N * T``, one batch timed per repeat;
+- ``bare``: the same equations as plain tensor code, :func:`shiprl.envs.dynamics.transition`
+  in a loop with the same random actions as the ``env.step`` loop;
+
+each the median over ``--repeats`` timed repeats after one warm-up, and ``step/bare``, the
+ratio of the time per step of ``env.step`` to that of ``bare``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import time
+from collections.abc import Callable
+
+import torch
+
+from shiprl.envs.dynamics import ShipParams, transition
+from shiprl.envs.ship_env import ShipSteeringEnv
+
+SECTIONS: dict[str, Callable[[argparse.Namespace], None]] = {}
+DEFAULT_SIZES = (1, 16, 1024, 65536)
+
+
+def section(name: str):
+    """Register ``fn(args)`` as the benchmark section ``name``."""
+
+    def register(fn):
+        SECTIONS[name] = fn
+        return fn
+
+    return register
+
+
+def steps_for(n: int, frames: int = 1 << 18, low: int = 25, high: int = 1000) -> int:
+    """How many steps T to time for N ships: about ``frames`` ship-steps, within [low, high]."""
+    return max(low, min(high, frames // n))
+
+
+def median_rate(fn: Callable[[], int], repeats: int) -> float:
+    """Median frames/s of ``fn`` (which returns the frames it produced) after one warm-up."""
+    fn()
+    rates = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        frames = fn()
+        rates.append(frames / (time.perf_counter() - start))
+    return statistics.median(rates)
+
+
+def si(value: float) -> str:
+    for scale, suffix in ((1e9, "G"), (1e6, "M"), (1e3, "k")):
+        if value >= scale:
+            return f"{value / scale:.3g}{suffix}"
+    return f"{value:.3g}"
+
+
+def print_table(header: list[str], rows: list[list[str]]) -> None:
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
+
+    def line(cells: list[str]) -> str:
+        return "| " + " | ".join(c.rjust(w) for c, w in zip(cells, widths, strict=True)) + " |"
+
+    print(line(header))
+    print("|" + "|".join("-" * (w + 1) + ":" for w in widths) + "|")
+    for row in rows:
+        print(line(row))
+
+
+# ----------------------------------------------------------------------------- env section
+def _env(n: int) -> ShipSteeringEnv:
+    # random starts; the default time limit (5000 steps) so that auto-resets happen as in
+    # training, out-of-field ships included
+    return ShipSteeringEnv(num_ships=n, init="random", params=ShipParams(), seed=0)
+
+
+def _random_actions(n: int, params: ShipParams, generator: torch.Generator) -> torch.Tensor:
+    return (torch.rand(n, 1, generator=generator) * 2 - 1) * params.max_rate
+
+
+def bench_step(n: int, steps: int, repeats: int) -> float:
+    env = _env(n)
+    generator = torch.Generator().manual_seed(0)
+    td = env.reset()
+
+    def run() -> int:
+        nonlocal td
+        for _ in range(steps):
+            td["action"] = _random_actions(n, env.params, generator)
+            td = env.step(td)["next"]
+        return n * steps
+
+    return median_rate(run, repeats)
+
+
+def bench_bare(n: int, steps: int, repeats: int) -> float:
+    params = ShipParams()
+    generator = torch.Generator().manual_seed(0)
+    state = _env(n).reset()["observation"]
+
+    def run() -> int:
+        nonlocal state
+        for _ in range(steps):
+            state = transition(state, _random_actions(n, params, generator), params).next_state
+        return n * steps
+
+    return median_rate(run, repeats)
+
+
+def bench_rollout(n: int, steps: int, repeats: int) -> float:
+    env = _env(n)
+
+    def run() -> int:
+        data = env.rollout(steps, break_when_any_done=False)
+        return data.numel()
+
+    return median_rate(run, repeats)
+
+
+def bench_collector(n: int, steps: int, repeats: int) -> float:
+    from torchrl.collectors import Collector
+
+    frames = n * steps
+    collector = Collector(
+        _env(n), policy=None, frames_per_batch=frames, total_frames=frames * (repeats + 1)
+    )
+    iterator = iter(collector)
+
+    def run() -> int:
+        return next(iterator).numel()
+
+    try:
+        return median_rate(run, repeats)
+    finally:
+        collector.shutdown()
+
+
+@section("env")
+def env_section(args: argparse.Namespace) -> None:
+    print("## env: frames/s (ship-steps per second), median of "
+          f"{args.repeats} repeats, torch threads {torch.get_num_threads()}")
+    rows = []
+    for n in args.sizes:
+        steps = steps_for(n)
+        step = bench_step(n, steps, args.repeats)
+        rollout = bench_rollout(n, steps, args.repeats)
+        collector = bench_collector(n, steps, args.repeats)
+        bare = bench_bare(n, steps, args.repeats)
+        rows.append([str(n), str(steps), si(step), si(rollout), si(collector), si(bare),
+                     f"{bare / step:.2f}"])
+        print(f"  N={n} done", flush=True)
+    print()
+    print_table(["N", "T", "env.step", "env.rollout", "Collector", "bare transition",
+                 "step/bare time"], rows)
+    print()
+
+
+# ----------------------------------------------------------------------------- entry point
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="python -m shiprl.bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--section", action="append", choices=sorted(SECTIONS),
+                        help="section(s) to run; repeat the option for several (default: all)")
+    parser.add_argument("--sizes", default=",".join(map(str, DEFAULT_SIZES)),
+                        type=lambda s: [int(v) for v in s.split(",") if v],
+                        help="comma-separated numbers of ships N (default: %(default)s)")
+    parser.add_argument("--repeats", type=int, default=5,
+                        help="timed repeats per measurement, the median is shown (default 5)")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch.set_num_threads (default 1)")
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error(f"--repeats={args.repeats} is invalid: expected >= 1")
+    if args.threads < 1:
+        parser.error(f"--threads={args.threads} is invalid: expected >= 1")
+    if not args.sizes or min(args.sizes) < 1:
+        parser.error(f"--sizes={args.sizes} is invalid: expected positive integers")
+    return args
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    torch.set_num_threads(args.threads)
+    import tensordict
+    import torchrl
+
+    print(f"# shiprl.bench: torch {torch.__version__}, torchrl {torchrl.__version__}, "
+          f"tensordict {tensordict.__version__}, python {platform.python_version()}, "
+          f"{platform.machine()} {platform.processor() or ''}".rstrip())
+    print(f"# torch threads: {torch.get_num_threads()} (--threads), sizes {args.sizes}, "
+          f"repeats {args.repeats}")
+    print()
+    for name in args.section or list(SECTIONS):
+        SECTIONS[name](args)
+
+
+if __name__ == "__main__":
+    main()
