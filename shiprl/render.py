@@ -53,3 +53,61 @@ def render_field(params: ShipParams, paths, state=None, size_px: int = 400) -> n
     canvas.draw()
     image = np.asarray(canvas.buffer_rgba())[..., :3].copy()
     return image
+
+
+def pursuit_path(params: ShipParams | None = None, start=None, gain: float = 1.0) -> np.ndarray:
+    """Positions ``[steps + 1, 2]`` of a ship steered by pure pursuit of the gate centre
+    (turning rate ``gain * heading error``, clipped) from ``start`` (default: the fixed start)
+    until it passes the gate, leaves the field or reaches the time limit."""
+    import torch
+
+    from shiprl.envs.dynamics import gate_bearing_error, transition
+    from shiprl.envs.ship_env import FIXED_START
+
+    params = params or ShipParams()
+    state = torch.tensor([FIXED_START if start is None else start], dtype=torch.float64)
+    path = [state[0, :2].tolist()]
+    for _ in range(params.max_steps):
+        rate = (gain * gate_bearing_error(state, params)).clamp(-params.max_rate, params.max_rate)
+        result = transition(state, rate.unsqueeze(-1), params)
+        state = result.next_state
+        path.append(state[0, :2].tolist())
+        if bool(result.gate_passed[0] | result.out_of_bounds[0]):
+            break
+    return np.asarray(path)
+
+
+def save_field_picture(path="docs/field.png", params: ShipParams | None = None,
+                       size_px: int = 600) -> np.ndarray:
+    """Save a picture of the field and the gate with the pursuit path from the fixed start.
+
+    Returns the drawn path. Command line: ``python -m shiprl.render [PATH]``.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from shiprl.envs.ship_env import FIXED_START
+
+    params = params or ShipParams()
+    track = pursuit_path(params)
+    dpi = 100
+    fig = Figure(figsize=(size_px / dpi, size_px / dpi), dpi=dpi)
+    FigureCanvasAgg(fig)
+    ax = fig.add_axes((0.12, 0.1, 0.84, 0.82))
+    draw_field(ax, params)
+    seconds = (len(track) - 1) * params.dt
+    ax.plot(track[:, 0], track[:, 1], color="tab:blue", lw=1.5,
+            label=f"pursuit of the gate centre ({len(track) - 1} steps, {seconds:.0f} s)")
+    draw_ship(ax, FIXED_START, params)
+    ax.plot(*FIXED_START[:2], "o", color="black", ms=4, label="fixed start (50, 50), heading east")
+    ax.legend(loc="lower right", fontsize=8)
+    (ax_, ay), (bx, by) = params.gate_start, params.gate_end
+    ax.set_title(f"Ship-steering field, gate ({ax_:g}, {ay:g})-({bx:g}, {by:g})", fontsize=10)
+    fig.savefig(path, dpi=dpi)
+    return track
+
+
+if __name__ == "__main__":
+    import sys
+
+    save_field_picture(*sys.argv[1:2])
