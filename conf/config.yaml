@@ -11,8 +11,7 @@ defaults:
 seed: 0                      # seeds torch, the environment's start states and the OU noise
 threads: 1                   # torch intra-op threads (1 measured fastest per job on 2 cores)
 
-env:
-  init: random               # set by the init group: "fixed" (50, 50, pi/2, 0) or "random"
+env:                         # env.init is set by the init group (conf/init/)
   num_ships: 16              # ships simulated in one batched environment
   num_envs: 1                # batched environments stepped in series (SerialEnv when > 1)
   params:                    # the paper's Table I, SI units
@@ -66,6 +65,27 @@ trainer:
   figures: true              # write the run's figures at the end of training
 
 hydra:
+  help:
+    app_name: shiprl
+    template: |-
+      shiprl: learn to steer an underactuated ship through a gate (DDPG, NAF).
+
+      Usage: python -m shiprl [group=option ...] [key=value ...]
+             python -m shiprl -m algo=ddpg,naf init=fixed,random seed=0,1,2   (a sweep)
+             python -m shiprl --cfg job                                   (print the config)
+             python -m shiprl.resume RUN_DIR collector.total_frames=N     (continue a run)
+
+      == Configuration groups ==
+      algo: ddpg, naf                      the learner (conf/algo/)
+      init: fixed, random                  the start states (conf/init/)
+      optimizer: adam, adamw, ...          TorchRL's registered optimizer configs
+      logger: csv, tensorboard, wandb, ... TorchRL's loggers (the package must be installed)
+      hydra/launcher: basic, joblib        run sweep jobs one by one or in parallel
+
+      == Config ==
+      Override anything in the config (foo.bar=value)
+
+      $CONFIG
   job:
     chdir: false             # runs resolve paths from where they were started
   run:

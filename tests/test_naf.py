@@ -1,0 +1,155 @@
+"""The NAF network's algebra and NAFLoss's targets, gradients and target parameters."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torchrl.objectives import SoftUpdate
+
+from shiprl.envs import ShipParams
+from shiprl.hooks import GuardedOptimizationStepper, NonFiniteLossError
+from shiprl.models import NAFNetwork, NAFQValue, advantage_quadratic
+from shiprl.objectives import NAFLoss
+
+PARAMS = ShipParams()
+GAMMA = 0.99
+
+
+def make_loss(seed: int = 0) -> tuple[NAFNetwork, NAFLoss]:
+    torch.manual_seed(seed)
+    net = NAFNetwork(PARAMS, final_init=0.3)  # larger heads than the paper's, to be visible
+    q = TensorDictModule(NAFQValue(net), in_keys=["observation", "action"],
+                         out_keys=["state_action_value", "state_value", "loc"])
+    loss = NAFLoss(q)
+    loss.make_value_estimator(gamma=GAMMA)
+    return net, loss
+
+
+def random_states(n: int, seed: int = 1) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    u = torch.rand(n, 4, generator=g)
+    return u * torch.tensor([1000, 1000, 2 * math.pi, 2 * PARAMS.max_rate]) - torch.tensor(
+        [0, 0, math.pi, PARAMS.max_rate])
+
+
+def batch(n: int, terminated=False, truncated=False, reward=1.0) -> TensorDict:
+    term = torch.full((n, 1), terminated)
+    trunc = torch.full((n, 1), truncated)
+    return TensorDict({
+        "observation": random_states(n, 1),
+        "action": (torch.rand(n, 1) * 2 - 1) * PARAMS.max_rate,
+        ("next", "observation"): random_states(n, 2),
+        ("next", "reward"): torch.full((n, 1), reward),
+        ("next", "terminated"): term,
+        ("next", "truncated"): trunc,
+        ("next", "done"): term | trunc,
+    }, [n])
+
+
+def test_precision_matrix_is_positive_definite():
+    torch.manual_seed(0)
+    n = 3
+    raw = torch.randn(64, n, n)
+    lower = torch.tril(raw, -1) + torch.diag_embed(torch.exp(raw.diagonal(dim1=-2, dim2=-1)))
+    precision = lower @ lower.transpose(-1, -2)
+    assert bool((torch.linalg.eigvalsh(precision) > 0).all())
+    diff = torch.randn(64, n)
+    expected = torch.einsum("bi,bij,bj->b", diff, precision, diff).unsqueeze(-1)
+    torch.testing.assert_close(advantage_quadratic(diff, lower), expected)
+    assert bool((advantage_quadratic(diff, lower) >= 0).all())
+
+
+def test_q_is_maximised_at_mu_and_equals_v_there():
+    net, _ = make_loss()
+    states = random_states(128)
+    value, mu, _ = net.heads(states)
+    q_at_mu, v, _, _ = net(states, mu * PARAMS.max_rate)
+    torch.testing.assert_close(q_at_mu, value)
+    for scale in (0.1, 0.5, 1.0):
+        other = (mu + scale * (torch.rand_like(mu) * 2 - 1)).clamp(-1, 1) * PARAMS.max_rate
+        q_other = net(states, other)[0]
+        assert bool((q_other <= v + 1e-6).all())
+
+
+def test_gradient_reaches_every_head():
+    net, loss = make_loss()
+    loss(batch(32))["loss_value"].backward()
+    for name, p in loss.q_network_params.items(True, True):
+        assert p.grad is not None and float(p.grad.abs().sum()) > 0, name
+
+
+def test_target_masks_terminal_states_and_bootstraps_truncated_ones():
+    net, loss = make_loss()
+    data = batch(16, terminated=True)
+    loss(data)
+    target_terminal = loss.value_estimator.value_estimate(
+        data, target_params=loss.target_q_network_params)
+    torch.testing.assert_close(target_terminal, torch.ones(16, 1))
+    data = batch(16, truncated=True)
+    target_truncated = loss.value_estimator.value_estimate(
+        data, target_params=loss.target_q_network_params)
+    with torch.no_grad():
+        v_next = net.heads(data["next", "observation"])[0]
+    torch.testing.assert_close(target_truncated, 1.0 + GAMMA * v_next)
+
+
+def test_hand_computed_case_matches():
+    net, loss = make_loss()
+    with torch.no_grad():
+        for head, bias in ((net.value_head, 2.0), (net.mu_head, 0.5), (net.log_diag_head, 0.3)):
+            head.weight.zero_()
+            head.bias.fill_(bias)
+    # Targets are copies taken at construction: make them equal to the edited network.
+    loss.target_q_network_params.update_(loss.q_network_params.detach())
+    data = batch(4, reward=0.25)
+    out = loss(data)
+    a = data["action"].squeeze(-1).double() / PARAMS.max_rate
+    mu, precision = math.tanh(0.5), math.exp(2 * 0.3)
+    q = 2.0 - 0.5 * precision * (a - mu) ** 2
+    target = 0.25 + GAMMA * 2.0
+    expected = ((q - target) ** 2).mean()
+    assert float(out["loss_value"]) == pytest.approx(float(expected), rel=1e-6, abs=1e-6)
+    assert float(out["target_value"]) == pytest.approx(target, rel=1e-6)
+
+
+def test_soft_update_moves_targets_by_tau():
+    net, loss = make_loss()
+    updater = SoftUpdate(loss, tau=0.1)
+    with torch.no_grad():
+        net.value_head.bias.add_(1.0)
+    before = loss.target_q_network_params["module", "net", "value_head", "bias"].clone()
+    updater.step()
+    after = loss.target_q_network_params["module", "net", "value_head", "bias"]
+    torch.testing.assert_close(after, 0.9 * before + 0.1 * net.value_head.bias.detach())
+
+
+def test_set_keys_renames_outputs():
+    _, loss = make_loss()
+    loss.set_keys(reward="cost")
+    data = batch(8)
+    data["next", "cost"] = data["next"].pop("reward")
+    assert math.isfinite(float(loss(data)["loss_value"]))
+    assert ("next", "cost") in loss.in_keys
+
+
+def test_non_finite_loss_is_a_clear_error_naming_the_step():
+    net, loss = make_loss()
+    optimizer = torch.optim.Adam(loss.parameters())
+    before = [p.detach().clone() for p in loss.q_network_params.values(True, True)]
+
+    def nan_loss(batch):
+        out = loss(batch)
+        out["loss_value"] = out["loss_value"] * float("nan")
+        return out
+
+    trainer = SimpleNamespace(compute_loss=nan_loss, optimizer=optimizer, clip_grad_norm=True,
+                              clip_norm=1.0, _optim_count=42, collected_frames=4096)
+    with pytest.raises(NonFiniteLossError, match="optimisation step 42"):
+        GuardedOptimizationStepper().step(trainer, batch(8))
+    for p, b in zip(loss.q_network_params.values(True, True), before, strict=True):
+        torch.testing.assert_close(p.detach(), b)  # nothing was applied
