@@ -48,7 +48,8 @@ class StateFeatures(nn.Module):
         if self.use_gate:
             dx, dy = self.gate_x - x, self.gate_y - y
             error = torch.atan2(dx, dy) - theta
-            feats += [torch.sin(error), torch.cos(error), torch.sqrt(dx * dx + dy * dy) / self.half]
+            distance = torch.sqrt(dx * dx + dy * dy) / (2 * self.half)
+            feats += [torch.sin(error), torch.cos(error), distance]
         return torch.stack(feats, -1)
 
 

@@ -1,0 +1,105 @@
+"""The paper's networks and the exported-policy contract."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from shiprl.configs import DDPGConfig, NAFConfig, ShipRLConfig
+from shiprl.envs import ShipParams
+from shiprl.export import export_policy
+from shiprl.models import DDPGActor, DDPGCritic, NAFNetwork, NAFPolicy, StateFeatures
+from shiprl.trainer import make_learner
+
+PARAMS = ShipParams()
+
+
+def states(n: int) -> torch.Tensor:
+    g = torch.Generator().manual_seed(0)
+    return torch.rand(n, 4, generator=g) * torch.tensor([1000, 1000, 6.28, 0.5]) - torch.tensor(
+        [0, 0, 3.14, 0.25])
+
+
+def test_actor_has_the_papers_shape_and_stays_in_bounds():
+    actor = DDPGActor(PARAMS)
+    linears = [m for m in actor.modules() if isinstance(m, torch.nn.Linear)]
+    assert [(m.in_features, m.out_features) for m in linears] == [(5, 200), (200, 200), (200, 1)]
+    assert float(actor.head.weight.abs().max()) <= 3e-3
+    with torch.no_grad():
+        actor.head.bias.fill_(100.0)  # saturate the tanh
+        out = actor(states(64))
+    assert out.shape == (64, 1)
+    torch.testing.assert_close(out, torch.full((64, 1), PARAMS.max_rate))
+
+
+def test_critic_takes_the_action_at_its_second_hidden_layer():
+    critic = DDPGCritic(PARAMS)
+    assert (critic.first.in_features, critic.first.out_features) == (5, 400)
+    assert (critic.second.in_features, critic.second.out_features) == (401, 300)
+    assert float(critic.head.weight.abs().max()) <= 3e-4
+    s = states(8)
+    a0, a1 = torch.zeros(8, 1), torch.full((8, 1), PARAMS.max_rate)
+    assert critic(s, a0).shape == (8, 1)
+    assert not torch.allclose(critic(s, a0), critic(s, a1))
+
+
+def test_naf_heads_are_initialised_small():
+    net = NAFNetwork(PARAMS)
+    for head in (net.value_head, net.mu_head, net.log_diag_head):
+        assert float(head.weight.abs().max()) <= 3e-4
+
+
+@pytest.mark.parametrize("kind", ["state", "gate"])
+def test_features_are_normalised_and_continuous_across_the_heading_wrap(kind):
+    feats = StateFeatures(PARAMS, kind)
+    f = feats(states(256))
+    assert f.shape == (256, feats.out_features)
+    assert float(f.abs().max()) <= 1.5
+    a = feats(torch.tensor([[500.0, 500.0, math.pi - 1e-6, 0.0]]))
+    b = feats(torch.tensor([[500.0, 500.0, -math.pi, 0.0]]))
+    torch.testing.assert_close(a, b, atol=1e-5, rtol=0)
+
+
+def test_bad_feature_kind_is_refused():
+    with pytest.raises(ValueError, match="features='polar' is invalid"):
+        StateFeatures(PARAMS, "polar")
+
+
+@pytest.mark.parametrize("policy", [DDPGActor(PARAMS), NAFPolicy(NAFNetwork(PARAMS))])
+def test_exported_policy_follows_the_contract(tmp_path, policy):
+    path = export_policy(policy, PARAMS.max_rate, tmp_path / "policy.pt")
+    loaded = torch.jit.load(str(path))
+    for shape in [(4,), (7, 4), (2, 3, 4)]:
+        x = states(math.prod(shape[:-1])).reshape(shape)
+        out = loaded(x)
+        assert out.shape == (*shape[:-1], 1) and out.dtype == torch.float32
+        torch.testing.assert_close(out, policy(x).clamp(-PARAMS.max_rate, PARAMS.max_rate))
+    assert bool((loaded(states(100) * 10).abs() <= PARAMS.max_rate).all())
+    with pytest.raises(Exception, match="expected a state"):
+        loaded(torch.zeros(3, 5))
+    assert not (tmp_path / "policy.pt.tmp").exists()
+
+
+@pytest.mark.parametrize("algo", [DDPGConfig, NAFConfig])
+def test_optimiser_groups_hold_every_trainable_parameter_with_its_learning_rate(algo):
+    cfg = OmegaConf.merge(OmegaConf.structured(ShipRLConfig), {"algo": OmegaConf.structured(algo)})
+    learner = make_learner(cfg, PARAMS)
+    grouped = {id(p) for g in learner.param_groups for p in g["params"]}
+    trainable = {id(p) for p in learner.loss.parameters() if p.requires_grad}
+    assert grouped == trainable
+    lrs = [g["lr"] for g in learner.param_groups]
+    assert lrs == ([1e-4, 1e-3] if algo is DDPGConfig else [1e-3])
+    # One optimiser step on the loss changes the greedy policy the collector and export use.
+    optimizer = torch.optim.Adam(learner.param_groups)
+    from tests.test_naf import batch
+
+    before = learner.greedy(states(16)).detach().clone()
+    for _ in range(3):
+        out = learner.loss(batch(64))
+        sum(v for k, v in out.items() if k.startswith("loss")).backward()
+        optimizer.step()
+        optimizer.zero_grad()
+    assert not torch.allclose(learner.greedy(states(16)), before)
