@@ -13,8 +13,9 @@ Section ``env``: environment frames per second (one frame = one ship-step) for N
 - ``bare``: the same equations as plain tensor code, :func:`shiprl.envs.dynamics.transition`
   in a loop with the same random actions as the ``env.step`` loop;
 
-each the median over ``--repeats`` timed repeats after one warm-up, and ``step/bare``, the
-ratio of the time per step of ``env.step`` to that of ``bare``.
+each the median over ``--repeats`` timed repeats after one warm-up (the repeats of the four
+go round-robin, so that all see the same machine load), and ``step/bare``, the ratio of the
+time per step of ``env.step`` to that of ``bare``.
 """
 
 from __future__ import annotations
@@ -44,20 +45,26 @@ def section(name: str):
     return register
 
 
-def steps_for(n: int, frames: int = 1 << 18, low: int = 25, high: int = 1000) -> int:
+def steps_for(n: int, frames: int = 1 << 19, low: int = 50, high: int = 1000) -> int:
     """How many steps T to time for N ships: about ``frames`` ship-steps, within [low, high]."""
     return max(low, min(high, frames // n))
 
 
-def median_rate(fn: Callable[[], int], repeats: int) -> float:
-    """Median frames/s of ``fn`` (which returns the frames it produced) after one warm-up."""
-    fn()
-    rates = []
+def median_rates(runners: dict[str, Callable[[], int]], repeats: int) -> dict[str, float]:
+    """Median frames/s of each runner (a function returning the frames it produced).
+
+    Every runner is warmed up once, then the timed repeats go round-robin over the runners so
+    that all of them see the same machine conditions (load, allocator state).
+    """
+    for run in runners.values():
+        run()
+    rates: dict[str, list[float]] = {name: [] for name in runners}
     for _ in range(repeats):
-        start = time.perf_counter()
-        frames = fn()
-        rates.append(frames / (time.perf_counter() - start))
-    return statistics.median(rates)
+        for name, run in runners.items():
+            start = time.perf_counter()
+            frames = run()
+            rates[name].append(frames / (time.perf_counter() - start))
+    return {name: statistics.median(values) for name, values in rates.items()}
 
 
 def si(value: float) -> str:
@@ -90,7 +97,7 @@ def _random_actions(n: int, params: ShipParams, generator: torch.Generator) -> t
     return (torch.rand(n, 1, generator=generator) * 2 - 1) * params.max_rate
 
 
-def bench_step(n: int, steps: int, repeats: int) -> float:
+def step_runner(n: int, steps: int) -> Callable[[], int]:
     env = _env(n)
     generator = torch.Generator().manual_seed(0)
     td = env.reset()
@@ -102,10 +109,10 @@ def bench_step(n: int, steps: int, repeats: int) -> float:
             td = env.step(td)["next"]
         return n * steps
 
-    return median_rate(run, repeats)
+    return run
 
 
-def bench_bare(n: int, steps: int, repeats: int) -> float:
+def bare_runner(n: int, steps: int) -> Callable[[], int]:
     params = ShipParams()
     generator = torch.Generator().manual_seed(0)
     state = _env(n).reset()["observation"]
@@ -116,35 +123,34 @@ def bench_bare(n: int, steps: int, repeats: int) -> float:
             state = transition(state, _random_actions(n, params, generator), params).next_state
         return n * steps
 
-    return median_rate(run, repeats)
+    return run
 
 
-def bench_rollout(n: int, steps: int, repeats: int) -> float:
+def rollout_runner(n: int, steps: int) -> Callable[[], int]:
     env = _env(n)
 
     def run() -> int:
         data = env.rollout(steps, break_when_any_done=False)
         return data.numel()
 
-    return median_rate(run, repeats)
+    return run
 
 
-def bench_collector(n: int, steps: int, repeats: int) -> float:
+def collector_runner(n: int, steps: int, batches: int) -> tuple[Callable[[], int], object]:
+    """A runner yielding one collector batch of ``n * steps`` frames per call, ``batches``
+    calls at most, and the collector (to shut down)."""
     from torchrl.collectors import Collector
 
     frames = n * steps
     collector = Collector(
-        _env(n), policy=None, frames_per_batch=frames, total_frames=frames * (repeats + 1)
+        _env(n), policy=None, frames_per_batch=frames, total_frames=frames * batches
     )
     iterator = iter(collector)
 
     def run() -> int:
         return next(iterator).numel()
 
-    try:
-        return median_rate(run, repeats)
-    finally:
-        collector.shutdown()
+    return run, collector
 
 
 @section("env")
@@ -154,12 +160,21 @@ def env_section(args: argparse.Namespace) -> None:
     rows = []
     for n in args.sizes:
         steps = steps_for(n)
-        step = bench_step(n, steps, args.repeats)
-        rollout = bench_rollout(n, steps, args.repeats)
-        collector = bench_collector(n, steps, args.repeats)
-        bare = bench_bare(n, steps, args.repeats)
-        rows.append([str(n), str(steps), si(step), si(rollout), si(collector), si(bare),
-                     f"{bare / step:.2f}"])
+        collect, collector = collector_runner(n, steps, args.repeats + 1)
+        try:
+            rate = median_rates(
+                {
+                    "step": step_runner(n, steps),
+                    "rollout": rollout_runner(n, steps),
+                    "collector": collect,
+                    "bare": bare_runner(n, steps),
+                },
+                args.repeats,
+            )
+        finally:
+            collector.shutdown()
+        rows.append([str(n), str(steps), si(rate["step"]), si(rate["rollout"]),
+                     si(rate["collector"]), si(rate["bare"]), f"{rate['bare'] / rate['step']:.2f}"])
         print(f"  N={n} done", flush=True)
     print()
     print_table(["N", "T", "env.step", "env.rollout", "Collector", "bare transition",
