@@ -182,6 +182,142 @@ def env_section(args: argparse.Namespace) -> None:
     print()
 
 
+# ----------------------------------------------------------------------------- learning
+def _learning_setup(algo: str):
+    """The pipeline's learner, replay buffer (50k transitions from random-action rollouts),
+    Adam and soft update, at the paper's sizes and batch 256."""
+    from hydra.utils import instantiate
+    from torchrl.objectives import SoftUpdate
+
+    from shiprl.configs import compose_config
+    from shiprl.trainer import make_env, make_learner
+    from shiprl.validation import reward_params, ship_params
+
+    cfg = compose_config([f"algo={algo}", "env.num_ships=256"])
+    params = ship_params(cfg)
+    torch.manual_seed(0)
+    env = make_env(cfg, params, reward_params(cfg))
+    learner = make_learner(cfg, params)
+    buffer = instantiate(cfg.replay_buffer)
+    buffer.extend(env.rollout(200, break_when_any_done=False).reshape(-1))
+    optimizer = instantiate(cfg.optimizer)(learner.param_groups)
+    return learner, buffer, optimizer, SoftUpdate(learner.loss, tau=cfg.algo.tau), cfg
+
+
+def pipeline_update_runner(algo: str, updates: int) -> Callable[[], int]:
+    learner, buffer, optimizer, target_update, cfg = _learning_setup(algo)
+    clip = cfg.algo.clip_grad_norm
+
+    def run() -> int:
+        for _ in range(updates):
+            losses = learner.loss(buffer.sample())
+            sum(v for k, v in losses.items() if k.startswith("loss")).backward()
+            if clip is not None:
+                torch.nn.utils.clip_grad_norm_(
+                    [p for g in learner.param_groups for p in g["params"]], clip)
+            optimizer.step()
+            optimizer.zero_grad()
+            target_update.step()
+        return updates
+
+    return run
+
+
+def plain_ddpg_runner(updates: int, batch: int = 256) -> Callable[[], int]:
+    """The same DDPG update written as plain PyTorch (no tensordict, no TorchRL)."""
+    import copy
+
+    from shiprl.models import DDPGActor, DDPGCritic
+
+    params = ShipParams()
+    actor, critic = DDPGActor(params), DDPGCritic(params)
+    actor_t, critic_t = copy.deepcopy(actor), copy.deepcopy(critic)
+    opt_a = torch.optim.Adam(actor.parameters(), lr=1e-4)
+    opt_c = torch.optim.Adam(critic.parameters(), lr=1e-3)
+    n = 50_000
+    g = torch.Generator().manual_seed(0)
+    s, s2 = torch.rand(n, 4, generator=g) * 1000, torch.rand(n, 4, generator=g) * 1000
+    a, r = torch.rand(n, 1, generator=g) * 0.5 - 0.25, torch.rand(n, 1, generator=g)
+    term = torch.zeros(n, 1)
+    online = list(actor.parameters()) + list(critic.parameters())
+    target = list(actor_t.parameters()) + list(critic_t.parameters())
+
+    def run() -> int:
+        for _ in range(updates):
+            i = torch.randint(n, (batch,))
+            with torch.no_grad():
+                y = r[i] + 0.99 * (1 - term[i]) * critic_t(s2[i], actor_t(s2[i]))
+            critic_loss = (critic(s[i], a[i]) - y).pow(2).mean()
+            opt_c.zero_grad()
+            critic_loss.backward()
+            opt_c.step()
+            actor_loss = -critic(s[i], actor(s[i])).mean()
+            opt_a.zero_grad()
+            actor_loss.backward()
+            opt_a.step()
+            with torch.no_grad():
+                torch._foreach_lerp_(target, online, 0.001)
+        return updates
+
+    return run
+
+
+@section("optim")
+def optim_section(args: argparse.Namespace) -> None:
+    """Optimisation steps per second at the paper's sizes (batch 256): replay sampling,
+    loss, backward, Adam and the soft target update, for 1 and 2 torch threads."""
+    steps = 50
+    print(f"## optim: optimisation steps/s (batch 256, paper sizes), median of "
+          f"{args.repeats} repeats of {steps} steps")
+    rows = []
+    before = torch.get_num_threads()
+    runners = {
+        "DDPG (pipeline)": pipeline_update_runner("ddpg", steps),
+        "NAF (pipeline)": pipeline_update_runner("naf", steps),
+        "DDPG (plain PyTorch)": plain_ddpg_runner(steps),
+    }
+    for threads in args.optim_threads:
+        torch.set_num_threads(threads)
+        rates = median_rates(runners, args.repeats)
+        ratio = rates["DDPG (pipeline)"] / rates["DDPG (plain PyTorch)"]
+        rows.append([str(threads)] + [f"{rates[k]:.0f}" for k in runners] + [f"{ratio:.2f}"])
+    torch.set_num_threads(before)
+    print_table(["threads", *runners, "pipeline/plain DDPG"], rows)
+    print()
+
+
+@section("train")
+def train_section(args: argparse.Namespace) -> None:
+    """End-to-end training throughput: the whole trainer graph (collector, replay, updates,
+    soft updates, hooks) on 5120 frames after 1024 warm-up frames, defaults otherwise."""
+    import tempfile
+
+    from shiprl.configs import compose_config
+    from shiprl.trainer import build
+
+    print(f"## train: end-to-end training throughput (defaults, threads "
+          f"{torch.get_num_threads()}), median of {min(args.repeats, 3)} runs")
+    rows = []
+    for algo in ("ddpg", "naf"):
+        fps, ups = [], []
+        for _ in range(min(args.repeats, 3)):
+            cfg = compose_config([
+                f"algo={algo}", "collector.total_frames=6144",
+                "collector.init_random_frames=1024", "eval.every_frames=0",
+                "trainer.progress_bar=false", f"threads={torch.get_num_threads()}",
+            ])
+            with tempfile.TemporaryDirectory() as run_dir:
+                graph = build(cfg, run_dir)
+                start = time.perf_counter()
+                graph.trainer.train()
+                elapsed = time.perf_counter() - start
+            fps.append(graph.trainer.collected_frames / elapsed)
+            ups.append(graph.trainer._optim_count / elapsed)
+        rows.append([algo, f"{statistics.median(fps):.0f}", f"{statistics.median(ups):.0f}"])
+    print_table(["algo", "frames/s", "optimisation steps/s"], rows)
+    print()
+
+
 # ----------------------------------------------------------------------------- entry point
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m shiprl.bench", description=__doc__,
@@ -193,6 +329,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="comma-separated numbers of ships N (default: %(default)s)")
     parser.add_argument("--repeats", type=int, default=5,
                         help="timed repeats per measurement, the median is shown (default 5)")
+    parser.add_argument("--optim-threads", default="1,2",
+                        type=lambda s: [int(v) for v in s.split(",") if v],
+                        help="thread counts compared by the optim section (default: %(default)s)")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch.set_num_threads (default 1)")
     args = parser.parse_args(argv)

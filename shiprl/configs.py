@@ -150,3 +150,12 @@ def register_configs() -> None:
 
 
 register_configs()
+
+
+def compose_config(overrides: list[str] | tuple[str, ...] = ()):
+    """The composed training config (as ``python -m shiprl`` would see it), for code that
+    builds parts of the pipeline outside the CLI (benchmarks, tests, notebooks)."""
+    from hydra import compose, initialize_config_module
+
+    with initialize_config_module(config_module="shiprl.conf", version_base="1.3"):
+        return compose("config", overrides=list(overrides))
