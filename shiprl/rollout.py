@@ -54,8 +54,16 @@ def rollout(
     outcome = np.full(m, TIMED_OUT, dtype=object)
     path_steps = [starts[:, :2].clone()] if record_paths else None
     while bool(active.any()):
-        action = torch.as_tensor(controller(td["observation"]), dtype=torch.float32)
-        td["action"] = action.reshape(m, 1)
+        # Only ships still sailing ask the controller (a network's cost scales with the batch;
+        # finished ships would otherwise pay for the slowest one); the others get 0.
+        obs = td["observation"]
+        if bool(active.all()):
+            action = torch.as_tensor(controller(obs), dtype=torch.float32).reshape(m, 1)
+        else:
+            action = torch.zeros(m, 1)
+            picked = torch.as_tensor(controller(obs[active]), dtype=torch.float32)
+            action[active] = picked.reshape(-1, 1)
+        td["action"] = action
         td = env.step(td)
         nxt = td["next"]
         steps += active
