@@ -1,0 +1,30 @@
+# Evaluation of a controller on a set of start states: python -m shiprl.evaluate key=value ...
+
+# The controller: a run folder (its policy.pt, with the task of its .hydra/config.yaml), a
+# policy.pt file (TorchScript: raw state [..., 4] -> turning rate [..., 1] in rad/s), or a
+# baseline: baseline:pursuit or baseline:random. Required.
+policy: ???
+# The start states: fixed (the paper's (50, 50, pi/2, 0), one episode; the stochastic random
+# controller runs num_starts episodes from it), random (num_starts states, uniform over the
+# field, heading and turning rate, drawn with start_seed), or the path of a CSV file of
+# x,y,theta,theta_dot rows in SI units (a header is optional).
+starts: random
+# How many random start states (an integer >= 1).
+num_starts: 1000
+# Seed of the random start states; the same seed gives the same starts for every controller.
+start_seed: 12345
+# Seed of the random controller's own generator.
+seed: 0
+# Time limit in steps (an integer >= 1); null keeps the run's (default 5000 = 1000 s).
+max_steps: null
+# Also evaluate baseline:pursuit and baseline:random on the same starts (learned policies only).
+compare_baselines: true
+# Where evaluation_<controller>.csv and evaluation.json are written; Hydra's run folder by
+# default.
+output_dir: ${hydra:runtime.output_dir}
+
+hydra:
+  run:
+    dir: outputs/evaluate/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  job:
+    chdir: false

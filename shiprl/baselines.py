@@ -1,0 +1,85 @@
+"""Reference controllers that anchor every results table: random and pursuit.
+
+Both are ``torch.nn.Module``s with the policy contract (raw state ``[..., 4]`` float32 in SI
+units -> turning rate ``[..., 1]`` in rad/s within the bound), so they can be rolled out,
+evaluated and plotted wherever a learned ``policy.pt`` can. The pursuit controller is also
+``torch.jit.script``-able and can be saved as a ``policy.pt`` itself.
+
+- ``random``: a uniform random turning rate in [-max_rate, max_rate] each step, drawn from its
+  own seeded ``torch.Generator`` (the random controller of the paper's figures 5 and 7).
+- ``pursuit``: steers at the gate centre with a PD law on the bearing error ``e``
+  (:func:`shiprl.envs.dynamics.gate_bearing_error`) saturated at the rate bound::
+
+      r = clip(k_p * e - k_d * theta_dot, -max_rate, max_rate)
+
+  The damping term compensates the first-order lag of the turning rate (T = 5 s): turning
+  about from (500, 500), k_d = 0 overshoots the bearing by 0.42 rad, k_d = 5 by 1e-4 rad. The
+  default gains ``k_p = 2 /s``, ``k_d = 5`` come
+  from a sweep on 1000 uniform random starts (seed 12345): every k_p in [1, 8] with k_d in
+  [0, 8] passes 97.2-97.5% of them (these gains: 97.5%, 1122 steps to the gate on average);
+  k_p = 0.5 with k_d >= 5 turns too lazily (95.5% and less). All the failures start within
+  35 m of a wall, heading out: the turning rate needs seconds to build up, so the ship leaves
+  the field before it has turned.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from shiprl.envs.dynamics import ShipParams
+
+BASELINES = ("pursuit", "random")
+PURSUIT_KP = 2.0  # 1/s: turning rate per radian of bearing error
+PURSUIT_KD = 5.0  # dimensionless: damping on the current turning rate
+
+
+class PursuitController(nn.Module):
+    """PD pursuit of the gate centre on the bearing error, saturated at the rate bound."""
+
+    def __init__(
+        self, params: ShipParams | None = None, k_p: float = PURSUIT_KP, k_d: float = PURSUIT_KD
+    ):
+        super().__init__()
+        params = params or ShipParams()
+        for name, value in (("k_p", k_p), ("k_d", k_d)):
+            if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name}={value!r} is invalid: expected a finite number >= 0")
+        self.k_p = float(k_p)
+        self.k_d = float(k_d)
+        self.max_rate = float(params.max_rate)
+        self.gate_x = float(params.gate_centre[0])
+        self.gate_y = float(params.gate_centre[1])
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        # Same as gate_bearing_error, written out so that the module is scriptable.
+        bearing = torch.atan2(self.gate_x - state[..., 0], self.gate_y - state[..., 1])
+        error = torch.remainder(bearing - state[..., 2] + math.pi, 2.0 * math.pi) - math.pi
+        rate = self.k_p * error - self.k_d * state[..., 3]
+        return rate.clamp(-self.max_rate, self.max_rate).unsqueeze(-1)
+
+
+class RandomController(nn.Module):
+    """A uniform random turning rate within the bound each step, reproducible from ``seed``."""
+
+    stochastic = True  # evaluation repeats a single start state for this controller
+
+    def __init__(self, params: ShipParams | None = None, seed: int = 0):
+        super().__init__()
+        self.max_rate = float((params or ShipParams()).max_rate)
+        self.generator = torch.Generator().manual_seed(int(seed))
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        u = torch.rand(state.shape[:-1] + (1,), generator=self.generator, dtype=torch.float32)
+        return ((2.0 * u - 1.0) * self.max_rate).to(state.device)
+
+
+def make_baseline(name: str, params: ShipParams | None = None, seed: int = 0) -> nn.Module:
+    """The baseline controller called ``name`` (one of :data:`BASELINES`)."""
+    if name == "pursuit":
+        return PursuitController(params)
+    if name == "random":
+        return RandomController(params, seed=seed)
+    raise ValueError(f"baseline {name!r} is invalid: expected one of {BASELINES}")

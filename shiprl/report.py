@@ -1,0 +1,339 @@
+"""The results table of a sweep: ``python -m shiprl.report <multirun folder>``.
+
+Reads the ``summary.json`` of every job of a Hydra multirun folder
+(``outputs/multirun/<date>/<time>/<n>/``), groups the jobs by algorithm x init, and writes one
+Markdown table (printed, and saved as ``<folder>/report.md``) with, per group: the success rate
+and its 95% interval, the steps to the gate, the training episodes and frames until the periodic
+greedy evaluation first reached 90% success, the wall time and the seeds; beside the pursuit and
+random baselines evaluated on seeded start states of the same task, and the paper's claims.
+
+Across seeds the numbers are means (episodes and frames to 90%: medians over the seeds that got
+there); the success interval is described in :func:`success_interval`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from shiprl.evaluate import (
+    baseline_controllers,
+    evaluate_controllers,
+    load_run_config,
+    make_starts,
+    run_params,
+    run_reward,
+)
+from shiprl.rollout import wilson_interval
+
+REQUIRED_KEYS = (
+    "algo", "init", "seed", "success_rate", "success_ci95", "mean_steps_to_gate",
+    "p95_steps_to_gate", "first_success_90", "wall_time_s",
+)
+PAPER_CLAIMS = {
+    ("ddpg", "fixed"): "late training trajectories reach the gate within 100 episodes",
+    ("naf", "fixed"): "late training trajectories reach the gate within 100 episodes",
+    ("ddpg", "random"): "a good controller after about 200 episodes",
+    ("naf", "random"): "a good controller after about 100 episodes",
+    ("random", "fixed"): "earns less return than both learners",
+    ("random", "random"): "earns less return than both learners",
+}
+DEFAULT_NUM_STARTS, DEFAULT_START_SEED = 1000, 12345
+# Two-sided 95% Student-t quantiles for 1 to 10 degrees of freedom.
+_T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228)
+
+
+@dataclass
+class Job:
+    """One run of a sweep: its folder and its summary."""
+
+    path: Path
+    summary: dict
+
+    @property
+    def key(self) -> tuple[str, str]:
+        return (str(self.summary["algo"]), str(self.summary["init"]))
+
+
+@dataclass
+class Row:
+    """One line of the table: a learned algorithm x init over seeds, or a baseline."""
+
+    controller: str
+    init: str
+    success: float
+    ci: tuple[float, float]
+    steps_mean: float
+    steps_p95: float
+    mean_return: float = float("nan")
+    episodes_90: str = "-"
+    frames_90: str = "-"
+    wall_time_s: float = float("nan")
+    seeds: list = field(default_factory=list)
+    claim: str = ""
+
+
+def t_quantile95(df: int) -> float:
+    """Two-sided 95% Student-t quantile (table up to 10 dof, Cornish-Fisher expansion above)."""
+    if df < 1:
+        return float("nan")
+    if df <= len(_T95):
+        return _T95[df - 1]
+    z = 1.959964
+    return z + (z**3 + z) / (4 * df) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
+
+
+def mean_ci95(values) -> tuple[float, float, float]:
+    """Mean and Student-t 95% interval of the mean; the interval is NaN for fewer than 2."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return (float("nan"),) * 3
+    mean = float(v.mean())
+    if len(v) < 2:
+        return mean, float("nan"), float("nan")
+    half = t_quantile95(len(v) - 1) * float(v.std(ddof=1)) / math.sqrt(len(v))
+    return mean, mean - half, mean + half
+
+
+# ----------------------------------------------------------------------------- reading
+def job_dirs(folder: str | Path) -> list[Path]:
+    """The numbered job folders of a multirun folder, in numeric order."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: no such folder")
+    jobs = sorted((p for p in folder.iterdir() if p.is_dir() and p.name.isdigit()),
+                  key=lambda p: int(p.name))
+    return [p for p in jobs if (p / "summary.json").is_file() or (p / "episodes.csv").is_file()]
+
+
+def is_multirun(folder: str | Path) -> bool:
+    """Whether ``folder`` holds numbered job folders with run outputs."""
+    return Path(folder).is_dir() and bool(job_dirs(folder))
+
+
+def load_summary(path: str | Path) -> dict:
+    """A run's ``summary.json``, checked for the keys the table needs."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such summary file")
+    try:
+        summary = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}:{err.lineno}: not valid JSON ({err.msg})") from err
+    if not isinstance(summary, dict):
+        raise ValueError(f"{path}: expected a JSON object, got {type(summary).__name__}")
+    missing = [k for k in REQUIRED_KEYS if k not in summary]
+    if missing:
+        raise ValueError(f"{path}: summary lacks the keys {missing}")
+    return summary
+
+
+def load_jobs(folder: str | Path) -> list[Job]:
+    """Every finished job (one with ``summary.json``) of a multirun folder; an error if none."""
+    dirs = [d for d in job_dirs(folder) if (d / "summary.json").is_file()]
+    if not dirs:
+        raise ValueError(
+            f"{folder}: not a multirun folder: expected numbered job folders 0/, 1/, ... "
+            "with summary.json"
+        )
+    return [Job(d, load_summary(d / "summary.json")) for d in dirs]
+
+
+def unfinished_jobs(folder: str | Path) -> list[str]:
+    """Names of the job folders that have no ``summary.json`` yet."""
+    return [d.name for d in job_dirs(folder) if not (d / "summary.json").is_file()]
+
+
+# ----------------------------------------------------------------------------- aggregation
+def _first_90(jobs: list[Job], key: str) -> str:
+    reached = [j.summary["first_success_90"].get(key) for j in jobs
+               if isinstance(j.summary["first_success_90"], dict)]
+    values = [int(v) for v in reached if v is not None]
+    count = f"{len(values)}/{len(jobs)} seeds"
+    if not values:
+        return f"not reached ({count})"
+    return f"{_int(float(np.median(values)))} ({count})"
+
+
+def learned_rows(jobs: list[Job]) -> list[Row]:
+    """One row per algorithm x init, ordered by init then algorithm."""
+    groups: dict[tuple[str, str], list[Job]] = {}
+    for job in jobs:
+        groups.setdefault(job.key, []).append(job)
+    rows = []
+    for (algo, init), group in sorted(groups.items(), key=lambda item: item[0][::-1]):
+        mean, low, high = success_interval(group)
+        rows.append(Row(
+            controller=algo,
+            init=init,
+            success=mean,
+            ci=(max(0.0, float(low)), min(1.0, float(high))),
+            steps_mean=_nanmean([j.summary["mean_steps_to_gate"] for j in group]),
+            steps_p95=_nanmean([j.summary["p95_steps_to_gate"] for j in group]),
+            mean_return=_nanmean([j.summary.get("mean_return") for j in group]),
+            episodes_90=_first_90(group, "episode"),
+            frames_90=_first_90(group, "frames"),
+            wall_time_s=_nanmean([j.summary["wall_time_s"] for j in group]),
+            seeds=sorted(j.summary["seed"] for j in group),
+            claim=PAPER_CLAIMS.get((algo, init), ""),
+        ))
+    return rows
+
+
+def success_interval(group: list[Job]) -> tuple[float, float, float]:
+    """Mean success rate over the seeds and its 95% interval.
+
+    One seed: its own Wilson interval. Several: the Student-t interval of the mean over seeds,
+    widened to the Wilson interval of all their evaluation episodes pooled when the summaries
+    say how many there were (``evaluation_episodes``), so that seeds which agree by chance (all
+    0% or all 100%) do not claim an interval of zero width.
+    """
+    rates = [float(j.summary["success_rate"]) for j in group]
+    if len(group) == 1:
+        low, high = group[0].summary["success_ci95"]
+        return rates[0], float(low), float(high)
+    mean, low, high = mean_ci95(rates)
+    counts = [j.summary.get("evaluation_episodes") for j in group]
+    if all(isinstance(n, int) and n > 0 for n in counts):
+        passed = sum(round(r * n) for r, n in zip(rates, counts, strict=True))
+        pooled_low, pooled_high = wilson_interval(passed, sum(counts))
+        low, high = min(low, pooled_low), max(high, pooled_high)
+    return mean, low, high
+
+
+def baseline_rows(
+    jobs: list[Job], num_starts: int | None = None, start_seed: int | None = None
+) -> tuple[list[Row], dict[str, str]]:
+    """The pursuit and random baselines per init of the sweep, on the task of its first job.
+
+    The start states are those of the runs' final evaluation (``eval.final_num_starts`` random
+    starts drawn with ``eval.seed`` in the job's config, 1000 and 12345 where absent) unless
+    ``num_starts`` / ``start_seed`` are given. Returns the rows and, per init, which starts.
+    """
+    rows, used = [], {}
+    for init in sorted({job.key[1] for job in jobs}):
+        cfg = load_run_config(next(j for j in jobs if j.key[1] == init).path)
+        params, reward = run_params(cfg), run_reward(cfg)
+        count = int(num_starts or _select(cfg, "eval.final_num_starts", DEFAULT_NUM_STARTS))
+        seed = int(start_seed if start_seed is not None
+                   else _select(cfg, "eval.seed", DEFAULT_START_SEED))
+        starts = make_starts(init, count, seed, params)
+        summaries = evaluate_controllers(baseline_controllers(params, reward), init, starts, count)
+        used[init] = ("the fixed start (the random controller: " + f"{count} episodes)"
+                      if init == "fixed" else f"{count} random starts drawn with seed {seed}")
+        for name, s in summaries.items():
+            rows.append(Row(
+                controller=f"{name} baseline",
+                init=init,
+                success=s["success_rate"],
+                ci=tuple(s["success_ci95"]),
+                steps_mean=s["mean_steps_to_gate"],
+                steps_p95=s["p95_steps_to_gate"],
+                mean_return=s["mean_return"],
+                claim=PAPER_CLAIMS.get((name, init), "not in the paper"),
+            ))
+    return rows, used
+
+
+def _select(cfg, key: str, default):
+    from omegaconf import OmegaConf
+
+    return default if cfg is None else OmegaConf.select(cfg, key, default=default)
+
+
+def _nanmean(values) -> float:
+    v = np.asarray([np.nan if x is None else x for x in values], dtype=float)
+    return float(np.nanmean(v)) if np.isfinite(v).any() else float("nan")
+
+
+def _int(value: float) -> str:
+    return "-" if not math.isfinite(value) else f"{round(value):,}"
+
+
+# ----------------------------------------------------------------------------- table
+COLUMNS = (
+    "controller", "init", "success rate [95% CI]", "steps to gate: mean (p95)", "mean return",
+    "episodes to 90%", "frames to 90%", "wall time (s)", "seeds", "paper",
+)
+
+
+def markdown_table(rows: list[Row]) -> str:
+    """The rows as a Markdown table (columns: :data:`COLUMNS`)."""
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    for r in rows:
+        cells = (
+            r.controller,
+            r.init,
+            f"{r.success:.3f} [{r.ci[0]:.3f}, {r.ci[1]:.3f}]",
+            f"{_int(r.steps_mean)} ({_int(r.steps_p95)})",
+            "-" if not math.isfinite(r.mean_return) else f"{r.mean_return:.1f}",
+            r.episodes_90,
+            r.frames_90,
+            "-" if not math.isfinite(r.wall_time_s) else f"{r.wall_time_s:.0f}",
+            ", ".join(str(s) for s in r.seeds) or "-",
+            r.claim or "-",
+        )
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def build_report(
+    folder: str | Path, baselines: bool = True, num_starts: int | None = None,
+    start_seed: int | None = None,
+) -> str:
+    """The Markdown report of a multirun folder: a title, the table and how to read it."""
+    jobs = load_jobs(folder)
+    rows = learned_rows(jobs)
+    note = (
+        "Learned rows: numbers from each job's summary.json, averaged over seeds (episodes and "
+        "frames to 90%: median over the seeds whose periodic greedy evaluation reached 90% "
+        "success). Interval: Wilson 95% for one seed; for several, Student-t 95% of the mean "
+        "over seeds, widened to the Wilson interval of their pooled evaluation episodes. "
+        "Steps are environment steps of 0.2 s; mean return is that of the greedy "
+        "evaluation episodes under the run's reward."
+    )
+    if baselines:
+        extra, used = baseline_rows(jobs, num_starts, start_seed)
+        rows = sorted(rows + extra, key=lambda r: r.init)  # stable: learners, then baselines
+        note += " Baseline rows, evaluated now: " + "; ".join(
+            f"{init}: {text}" for init, text in used.items()) + "."
+    missing = unfinished_jobs(folder)
+    if missing:
+        note += f" Left out, no summary.json yet: jobs {', '.join(missing)}."
+    return f"# Results: {Path(folder)}\n\n{markdown_table(rows)}\n\n{note}\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m shiprl.report", description="Markdown results table of a multirun folder."
+    )
+    parser.add_argument("folder", help="a multirun folder: outputs/multirun/<date>/<time>")
+    parser.add_argument("--num-starts", type=int, default=None,
+                        help="random start states for the baseline rows (default: the runs' "
+                        f"eval.final_num_starts, else {DEFAULT_NUM_STARTS})")
+    parser.add_argument("--start-seed", type=int, default=None,
+                        help="seed of those start states (default: the runs' eval.seed, else "
+                        f"{DEFAULT_START_SEED})")
+    parser.add_argument("--no-baselines", action="store_true", help="leave out the baselines")
+    args = parser.parse_args(argv)
+    try:
+        text = build_report(args.folder, not args.no_baselines, args.num_starts, args.start_seed)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    out = Path(args.folder) / "report.md"
+    out.write_text(text)
+    print(text)
+    print(f"written to {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,149 @@
+"""Figures: every figure command writes a non-empty PNG of the expected size, from a tiny run
+and from a tiny multirun; bad folders and files give errors naming them.
+
+``make_fake_run`` builds a run folder by the trainer's contract (also used by the report's and
+the evaluation's tests); its ``policy.pt`` is the scripted pursuit baseline.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from shiprl import plots
+from shiprl.baselines import PursuitController
+from shiprl.envs.dynamics import ShipParams
+
+MAX_STEPS = 400  # short episodes keep the rollouts behind the figures fast
+
+
+def make_fake_run(
+    path: Path, algo: str = "ddpg", init: str = "fixed", seed: int = 0, episodes: int = 30,
+    max_steps: int = MAX_STEPS, summary: dict | None = None, policy: torch.nn.Module | None = None,
+) -> Path:
+    """A run folder with config, episodes.csv, train_trajectories.npz, policy.pt, summary.json."""
+    rng = np.random.default_rng(seed)
+    (path / ".hydra").mkdir(parents=True)
+    OmegaConf.save(
+        {"algo": {"name": algo}, "seed": seed,
+         "env": {"init": init, "reward": {"kind": "paper"}, "params": {"max_steps": max_steps}}},
+        path / ".hydra" / "config.yaml",
+    )
+    lengths = rng.integers(20, 60, size=episodes)
+    success = (np.arange(episodes) > episodes // 2).astype(int)
+    rows = ["episode,frames,return,length,success,out_of_bounds,timed_out"]
+    for i, n in enumerate(lengths):
+        rows.append(f"{i},{lengths[: i + 1].sum()},{rng.normal(50 + i, 5):.3f},{n},"
+                    f"{success[i]},{1 - success[i]},0")
+    (path / "episodes.csv").write_text("\n".join(rows) + "\n")
+    walks = [np.cumsum(rng.normal(0, 5, size=(n, 2)), 0) + rng.uniform(100, 900, 2)
+             for n in lengths]
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    np.savez(path / "train_trajectories.npz", xy=np.concatenate(walks).astype(np.float32),
+             offsets=offsets)
+    module = policy if policy is not None else PursuitController(ShipParams())
+    torch.jit.script(module).save(str(path / "policy.pt"))
+    record = {
+        "algo": algo, "init": init, "seed": seed, "success_rate": 0.9, "success_ci95": [0.8, 0.95],
+        "out_of_bounds_rate": 0.1, "timeout_rate": 0.0, "mean_steps_to_gate": 1000.0,
+        "median_steps_to_gate": 950.0, "p95_steps_to_gate": 1800.0, "episodes": episodes,
+        "frames": int(lengths.sum()), "wall_time_s": 12.0,
+        "first_success_90": {"episode": 20, "frames": 1000},
+    }
+    record.update(summary or {})
+    (path / "summary.json").write_text(json.dumps(record))
+    return path
+
+
+def make_fake_multirun(path: Path, jobs: list[dict]) -> Path:
+    """A multirun folder with numbered job folders made by :func:`make_fake_run`."""
+    path.mkdir(parents=True, exist_ok=True)
+    (path / "multirun.yaml").write_text("hydra: {}\n")
+    for i, job in enumerate(jobs):
+        make_fake_run(path / str(i), **job)
+    return path
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    data = Path(path).read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG"
+    return struct.unpack(">II", data[16:24])
+
+
+def expected_px(name: str, rows: int = 1) -> tuple[int, int]:
+    width, height = plots.SIZES[name]
+    return round(width * plots.DPI), round(height * rows * plots.DPI)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    return make_fake_run(tmp_path_factory.mktemp("run") / "run", init="random")
+
+
+def test_run_figures_have_expected_sizes(run_dir, capsys):
+    assert plots.main([str(run_dir)]) == 0
+    printed = capsys.readouterr().out.split()
+    names = ["learning_curve", "train_trajectories", "greedy_trajectories", "success_map"]
+    assert printed == [str(run_dir / f"{n}.png") for n in names]
+    for name in names:
+        path = run_dir / f"{name}.png"
+        assert path.stat().st_size > 10_000, f"{path} looks empty"
+        assert png_size(path) == expected_px(name)
+
+
+def test_multirun_learning_curves(tmp_path, capsys):
+    jobs = [{"algo": a, "init": i, "seed": s, "episodes": 20 + 5 * s}
+            for a in ("ddpg", "naf") for i in ("fixed", "random") for s in (0, 1)]
+    folder = make_fake_multirun(tmp_path / "multi", jobs)
+    assert plots.main([str(folder)]) == 0
+    path = folder / "learning_curves.png"
+    assert capsys.readouterr().out.split() == [str(path)]
+    assert path.stat().st_size > 10_000
+    assert png_size(path) == expected_px("learning_curves", rows=2)
+
+
+def test_success_grid_counts_outcomes():
+    params = ShipParams(max_steps=MAX_STEPS)
+    outcome, steps = plots.success_grid(PursuitController(params), params, grid=5)
+    assert outcome.shape == steps.shape == (4, 5, 5)
+    # The cell centred at (900, 900) sits on the gate: every heading passes at the first step.
+    assert (outcome[:, 4, 4] == "passed").all() and (steps[:, 4, 4] == 1).all()
+    # Far cells cannot reach the gate within 400 steps (240 m): they time out or leave.
+    assert (outcome[:, 0, 0] != "passed").all()
+
+
+def test_smooth_is_a_trailing_mean():
+    np.testing.assert_allclose(plots.smooth([0, 2, 4, 6], window=2), [0, 1, 3, 5])
+
+
+def test_train_trajectories_colour_first_to_last(tmp_path):
+    """Segments never join two episodes, and carry their episode index as colour value."""
+    run = make_fake_run(tmp_path / "run", episodes=3)
+    xy, offsets = plots.read_trajectories(run / "train_trajectories.npz")
+    assert len(offsets) == 4 and offsets[-1] == len(xy)
+    out = plots.plot_train_trajectories(run, tmp_path / "t.png")
+    assert png_size(out) == expected_px("train_trajectories")
+
+
+def test_bad_folder_and_files_give_clear_errors(tmp_path, capsys):
+    assert plots.main([str(tmp_path / "missing")]) == 2
+    assert "missing: no such folder" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert plots.main([str(tmp_path / "empty")]) == 2
+    assert "neither a run folder" in capsys.readouterr().err
+    run = make_fake_run(tmp_path / "run", episodes=3)
+    lines = (run / "episodes.csv").read_text().splitlines()
+    lines[2] = "1,20,oops,10,0,1,0"
+    (run / "episodes.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(ValueError, match=r"episodes\.csv:3: expected 7 numbers"):
+        plots.read_episodes(run / "episodes.csv")
+    np.savez(run / "train_trajectories.npz", xy=np.zeros((5, 2), np.float32),
+             offsets=np.array([0, 3], np.int64))
+    with pytest.raises(ValueError, match=r"train_trajectories\.npz: offsets must rise"):
+        plots.read_trajectories(run / "train_trajectories.npz")
