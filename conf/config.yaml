@@ -1,17 +1,20 @@
 # shiprl training configuration. Typed by shiprl/configs.py (ShipRLConfig); every value can
 # be overridden on the command line, e.g. `python -m shiprl algo=naf init=fixed seed=3`.
+# Order matters: this file's values override the optimizer and logger groups, and the algo
+# and init groups override this file (e.g. init=fixed sets a shorter training).
 defaults:
   - shiprl_schema            # the typed schema: unknown keys and wrong types fail at start-up
-  - algo: ddpg               # learner: ddpg | naf  (conf/algo/*.yaml)
-  - init: random             # start states: fixed | random  (conf/init/*.yaml)
   - optimizer: adam          # TorchRL's registered optimizer config (torch.optim.Adam)
   - logger: csv              # TorchRL logger: csv | tensorboard | wandb | ... (if installed)
   - _self_
+  - algo: ddpg               # learner: ddpg | naf  (conf/algo/*.yaml)
+  - init: random             # start states: fixed | random  (conf/init/*.yaml)
 
 seed: 0                      # seeds torch, the environment's start states and the OU noise
 threads: 1                   # torch intra-op threads (1 measured fastest per job on 2 cores)
 
-env:                         # env.init is set by the init group (conf/init/)
+env:
+  init: random               # start states; set by the init group (conf/init/)
   num_ships: 16              # ships simulated in one batched environment
   num_envs: 1                # batched environments stepped in series (SerialEnv when > 1)
   params:                    # the paper's Table I, SI units
@@ -30,7 +33,7 @@ env:                         # env.init is set by the init group (conf/init/)
 
 collector:
   frames_per_batch: 1024     # ship-steps collected between optimisation phases
-  total_frames: 307200       # training length in ship-steps (frames), 300 batches
+  total_frames: 163840       # training length in ship-steps (frames), 160 batches
   init_random_frames: 10240  # warm-up frames with uniform random actions (kept in the buffer)
 
 replay_buffer:               # TorchRL's TensorDictReplayBufferConfig
@@ -46,7 +49,7 @@ exploration:                 # Ornstein-Uhlenbeck noise on the normalised action
   sigma: 1.0                 # noise scale
   dt: 1.0                    # time step of the discrete OU process (1 = the DDPG paper's form)
   eps_init: 1.0              # initial multiplier of the noise
-  eps_end: 1.0               # final multiplier (equal to eps_init: no annealing)
+  eps_end: 0.1               # final multiplier, reached after annealing_frames (= eps_init: no annealing)
   annealing_frames: 100000   # frames over which the multiplier goes from eps_init to eps_end
 
 eval:                        # greedy (noise-free) evaluation of the current policy

@@ -58,7 +58,7 @@ class EnvConfig:
 @dataclass
 class CollectorConfig:
     frames_per_batch: int = 1024
-    total_frames: int = 307_200
+    total_frames: int = 163_840
     init_random_frames: int = 10_240
 
 
@@ -68,7 +68,7 @@ class ExplorationConfig:
     sigma: float = 1.0
     dt: float = 1.0
     eps_init: float = 1.0
-    eps_end: float = 1.0
+    eps_end: float = 0.1
     annealing_frames: int = 100_000
 
 
@@ -79,7 +79,7 @@ class AlgoConfig:
     name: str = MISSING
     gamma: float = 0.99
     tau: float = 0.001
-    features: str = "state"
+    features: str = "gate"
     clip_grad_norm: float | None = None
 
 

@@ -55,26 +55,18 @@ def render_field(params: ShipParams, paths, state=None, size_px: int = 400) -> n
     return image
 
 
-def pursuit_path(params: ShipParams | None = None, start=None, gain: float = 1.0) -> np.ndarray:
-    """Positions ``[steps + 1, 2]`` of a ship steered by pure pursuit of the gate centre
-    (turning rate ``gain * heading error``, clipped) from ``start`` (default: the fixed start)
-    until it passes the gate, leaves the field or reaches the time limit."""
+def pursuit_path(params: ShipParams | None = None, start=None) -> np.ndarray:
+    """Positions ``[steps + 1, 2]`` of the pursuit baseline (:class:`PursuitController`)
+    sailing from ``start`` (default: the fixed start) until the episode ends."""
     import torch
 
-    from shiprl.envs.dynamics import gate_bearing_error, transition
+    from shiprl.baselines import PursuitController
     from shiprl.envs.ship_env import FIXED_START
+    from shiprl.rollout import rollout
 
     params = params or ShipParams()
-    state = torch.tensor([FIXED_START if start is None else start], dtype=torch.float64)
-    path = [state[0, :2].tolist()]
-    for _ in range(params.max_steps):
-        rate = (gain * gate_bearing_error(state, params)).clamp(-params.max_rate, params.max_rate)
-        result = transition(state, rate.unsqueeze(-1), params)
-        state = result.next_state
-        path.append(state[0, :2].tolist())
-        if bool(result.gate_passed[0] | result.out_of_bounds[0]):
-            break
-    return np.asarray(path)
+    starts = torch.tensor([FIXED_START if start is None else start], dtype=torch.float32)
+    return rollout(PursuitController(params), starts, params, record_paths=True).paths[0]
 
 
 def save_field_picture(path="docs/field.png", params: ShipParams | None = None,

@@ -246,13 +246,15 @@ def run(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> dict:
         if checkpoint is None:
             raise FileNotFoundError(f"no checkpoint to resume from in {run_dir / CHECKPOINT_DIR}")
         graph.trainer.load_from_file(checkpoint)
-        if graph.trainer.collected_frames >= cfg.collector.total_frames:
+        done = graph.trainer.collected_frames
+        if done > cfg.collector.total_frames:
             raise ConfigError(
                 f"collector.total_frames={cfg.collector.total_frames} is invalid for this "
-                f"resume: expected more than the {graph.trainer.collected_frames} frames "
-                "already trained"
+                f"resume: expected at least the {done} frames already trained"
             )
-        log.info("resumed from %s at %d frames", checkpoint, graph.trainer.collected_frames)
+        log.info("resumed from %s at %d frames", checkpoint, done)
+        if done == cfg.collector.total_frames:  # trained already: only redo the outputs
+            return finish(cfg, run_dir, graph)
     with graph.trainer.stop_on_signal():
         graph.trainer.train()
     return finish(cfg, run_dir, graph)

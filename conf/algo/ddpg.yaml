@@ -4,7 +4,7 @@ defaults:
 name: ddpg                   # learner name (selects the trainer graph's loss and networks)
 gamma: 0.99                  # discount factor
 tau: 0.001                   # soft target update rate
-features: state              # network input: "state" (normalised state) or "gate" (+ gate bearing)
+features: gate               # network input: "gate" (normalised state + bearing and distance to the gate) or "state"
 clip_grad_norm: null         # gradient-norm clipping (null = none)
 actor_hidden: [200, 200]     # actor hidden layers (ReLU), tanh output
 critic_hidden: [400, 300]    # critic hidden layers; the action enters at the second one

@@ -4,7 +4,7 @@ defaults:
 name: naf                    # learner name (selects the trainer graph's loss and networks)
 gamma: 0.99                  # discount factor
 tau: 0.001                   # soft target update rate
-features: state              # network input: "state" (normalised state) or "gate" (+ gate bearing)
+features: gate               # network input: "gate" (normalised state + bearing and distance to the gate) or "state"
 clip_grad_norm: 1.0          # gradient-norm clipping, guards against P blowing up (null = none)
 hidden: [200, 200]           # hidden layers (ReLU) shared by the V, mu and L heads
 lr: 1.0e-3                   # learning rate (Adam)
