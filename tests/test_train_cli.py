@@ -159,3 +159,23 @@ def test_help_lists_groups_and_cfg_job_prints_the_config(tmp_path):
         assert f"{group}: {', '.join(options)} " in help_text
     job = shiprl("--cfg", "job", "algo=naf", cwd=tmp_path).stdout
     assert "name: naf" in job and "log_diag_clamp" in job
+
+
+def test_config_resolves_from_a_non_editable_install_in_any_directory(tmp_path):
+    target = tmp_path / "site"
+    build = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target",
+         str(target), str(ROOT)], capture_output=True, text=True, timeout=600)
+    assert build.returncode == 0, build.stderr[-2000:]
+    assert (target / "shiprl" / "conf" / "algo" / "naf.yaml").is_file()
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    env = {**os.environ, "PYTHONPATH": str(target)}
+    job = subprocess.run([sys.executable, "-m", "shiprl", "--cfg", "job", "algo=naf",
+                          "init=fixed"], cwd=elsewhere, env=env, capture_output=True, text=True,
+                         timeout=120)
+    assert job.returncode == 0, job.stderr[-2000:]
+    assert "name: naf" in job.stdout and "init: fixed" in job.stdout
+    probe = subprocess.run([sys.executable, "-c", "import shiprl; print(shiprl.__file__)"],
+                           cwd=elsewhere, env=env, capture_output=True, text=True, timeout=120)
+    assert probe.stdout.startswith(str(target))
