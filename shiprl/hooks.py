@@ -188,7 +188,17 @@ class GreedyEvaluator(TrainerHookBase):
         self.table.truncate(self.rows)
 
 
-class ExplorationAnnealer(TrainerHookBase):
+class StatelessHook(TrainerHookBase):
+    """A hook with nothing to checkpoint."""
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        pass
+
+
+class ExplorationAnnealer(StatelessHook):
     """Advances the OU module's noise multiplier by the frames of each batch."""
 
     def __init__(self, ou_module):
@@ -201,12 +211,6 @@ class ExplorationAnnealer(TrainerHookBase):
     def __call__(self) -> None:
         self.ou.step(self.trainer.collector.frames_per_batch)
         self.trainer._log(exploration_eps=float(self.ou.eps))
-
-    def state_dict(self) -> dict:
-        return {}
-
-    def load_state_dict(self, state: dict) -> None:
-        pass
 
 
 class RunClock(TrainerHookBase):
@@ -230,7 +234,7 @@ class RunClock(TrainerHookBase):
         self.started = time.perf_counter()
 
 
-class LossLogger(TrainerHookBase):
+class LossLogger(StatelessHook):
     """Logs the mean of each scalar loss entry over the optimisation steps of a batch."""
 
     def register(self, trainer: Trainer, name: str = "loss_logger") -> None:
@@ -241,12 +245,6 @@ class LossLogger(TrainerHookBase):
         values = {f"train/{k}": float(v.float().mean()) for k, v in losses.items()}
         values["train/optim_steps"] = optim_count
         self.trainer._log(**values)
-
-    def state_dict(self) -> dict:
-        return {}
-
-    def load_state_dict(self, state: dict) -> None:
-        pass
 
 
 class NonFiniteLossError(FloatingPointError):

@@ -109,7 +109,8 @@ def validate_config(cfg: DictConfig) -> None:
         _positive(cfg, f"exploration.{key}", allow_zero=key in ("sigma", "eps_init"))
     _positive(cfg, "exploration.eps_end", allow_zero=True)
     _check(cfg.exploration.eps_end <= cfg.exploration.eps_init, "exploration.eps_end",
-           cfg.exploration.eps_end, f"a number <= exploration.eps_init = {cfg.exploration.eps_init}")
+           cfg.exploration.eps_end,
+           f"a number <= exploration.eps_init = {cfg.exploration.eps_init}")
     _positive(cfg, "trainer.updates_per_frame", allow_zero=True)
     for key in ("log_every_frames", "checkpoint_every_frames", "keep_checkpoints",
                 "trajectory_stride"):

@@ -2,3 +2,7 @@
 # The paper's section V-A: every episode starts at (50 m, 50 m), heading east, not turning.
 env:
   init: fixed                # start state: (50, 50, pi/2, 0)
+collector:
+  total_frames: 102400       # one start to master: a shorter training than from random starts
+eval:
+  every_frames: 10240        # the greedy check from the fixed start is one cheap episode
