@@ -37,7 +37,8 @@ bench: install  ## environment and optimisation throughput, printed as tables
 	$(BIN)/python -m shiprl.bench $(ARGS)
 
 sweep: install  ## the paper's sweep: 2 algorithms x 2 inits x 3 seeds, two jobs at a time
-	$(BIN)/python -m shiprl -m algo=ddpg,naf init=fixed,random seed=0,1,2 hydra/launcher=joblib $(ARGS)
+	$(BIN)/python -m shiprl -m algo=ddpg,naf init=fixed,random seed=0,1,2 \
+		hydra/launcher=joblib hydra.launcher.n_jobs=2 trainer.progress_bar=false $(ARGS)
 
 figures: install  ## figures for a run or multirun folder: make figures RUN=outputs/...
 	$(BIN)/python -m shiprl.plots $(RUN)
