@@ -15,6 +15,7 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.errors import InstantiationException
 from omegaconf import DictConfig
 
 import shiprl.configs  # noqa: F401  (registers the structured configs)
@@ -24,9 +25,20 @@ log = logging.getLogger("shiprl")
 
 
 def _remove_empty_run(run_dir: Path) -> None:
-    """Remove a run folder that holds only what Hydra wrote before the run was refused."""
-    if run_dir.is_dir() and all(p.name in (".hydra", "__main__.log") for p in run_dir.iterdir()):
+    """Remove a run folder that holds only what was written before the run was refused:
+    Hydra's files and empty folders."""
+    if not run_dir.is_dir():
+        return
+    leftovers = [p for p in run_dir.rglob("*")
+                 if p.is_file() and ".hydra" not in p.parts and p.name != "__main__.log"]
+    if not leftovers:
         shutil.rmtree(run_dir)
+
+
+def _refuse(run_dir: Path, err: Exception) -> None:
+    _remove_empty_run(run_dir)
+    log.error("%s", err)
+    raise SystemExit(f"shiprl: cannot start: {err}") from None
 
 
 @hydra.main(version_base="1.3", config_path="pkg://shiprl.conf", config_name="config")
@@ -35,12 +47,15 @@ def train(cfg: DictConfig) -> float:
     try:
         validate_config(cfg)
     except ConfigError as err:
-        _remove_empty_run(run_dir)
-        log.error("%s", err)
-        raise SystemExit(f"shiprl: bad configuration: {err}") from None
-    from shiprl.trainer import run
+        _refuse(run_dir, err)
+    from shiprl import trainer
 
-    summary = run(cfg, run_dir)
+    try:
+        graph = trainer.prepare(cfg, run_dir)
+    except (ImportError, InstantiationException, ValueError, TypeError) as err:
+        # e.g. the logger's package is not installed
+        _refuse(run_dir, err)
+    summary = trainer.train(cfg, run_dir, graph)
     log.info(
         "%s/%s seed %d: success %.1f%% on %s, %d training episodes, %d frames, %.0f s -> %s",
         cfg.algo.name, cfg.env.init, cfg.seed, 100 * summary["success_rate"],

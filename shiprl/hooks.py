@@ -31,15 +31,19 @@ class CsvTable:
 
     def __init__(self, path: Path, columns: list[str]):
         self.path, self.columns = Path(path), columns
-        if not self.path.exists():
-            self.path.write_text(",".join(columns) + "\n")
 
     def append(self, rows: list[list]) -> None:
+        """Append rows, writing the header first if the file is new (so a run that never
+        starts leaves no file behind)."""
+        if not self.path.exists():
+            self.path.write_text(",".join(self.columns) + "\n")
         if rows:
             with self.path.open("a", newline="") as f:
                 csv.writer(f).writerows(rows)
 
     def truncate(self, n_rows: int) -> None:
+        if not self.path.exists():
+            self.append([])
         lines = self.path.read_text().splitlines(keepends=True)
         self.path.write_text("".join(lines[: n_rows + 1]))
 

@@ -174,6 +174,7 @@ class TrainingGraph:
 def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
     """Build the whole graph (no training yet). ``cfg`` must have passed validation."""
     run_dir = Path(run_dir)
+    logger = make_logger(cfg, run_dir)  # first: a missing logger package fails early
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     params, reward = ship_params(cfg), reward_params(cfg)
@@ -193,7 +194,7 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
         loss_module=learner.loss,
         optimizer=optimizer,
         optimization_stepper=GuardedOptimizationStepper(),
-        logger=make_logger(cfg, run_dir),
+        logger=logger,
         clip_grad_norm=clip is not None,
         clip_norm=clip,
         progress_bar=cfg.trainer.progress_bar,
@@ -235,8 +236,9 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     return CheckpointRotation(folder, keep_last=1).latest()
 
 
-def run(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> dict:
-    """Train (or continue a run from its newest checkpoint), then write the run's outputs."""
+def prepare(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> TrainingGraph:
+    """Validate the config and build the graph; when resuming, load the newest checkpoint.
+    Nothing is trained yet, and a fresh run folder gets no file of shiprl's own."""
     validate_config(cfg)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -253,11 +255,21 @@ def run(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> dict:
                 f"resume: expected at least the {done} frames already trained"
             )
         log.info("resumed from %s at %d frames", checkpoint, done)
-        if done == cfg.collector.total_frames:  # trained already: only redo the outputs
-            return finish(cfg, run_dir, graph)
-    with graph.trainer.stop_on_signal():
-        graph.trainer.train()
-    return finish(cfg, run_dir, graph)
+    return graph
+
+
+def train(cfg: DictConfig, run_dir: str | Path, graph: TrainingGraph) -> dict:
+    """Train until ``collector.total_frames`` (nothing to do for a finished run being
+    resumed), then write the run's outputs."""
+    if graph.trainer.collected_frames < cfg.collector.total_frames:
+        with graph.trainer.stop_on_signal():
+            graph.trainer.train()
+    return finish(cfg, Path(run_dir), graph)
+
+
+def run(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> dict:
+    """Train (or continue a run from its newest checkpoint), then write the run's outputs."""
+    return train(cfg, run_dir, prepare(cfg, run_dir, resume))
 
 
 def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:

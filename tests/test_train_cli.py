@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import os
 import subprocess
@@ -141,6 +142,9 @@ def test_multirun_puts_each_job_in_its_own_folder(tmp_path):
         ("env.params.speed=0", "speed=0.0 is invalid"),
         ("algo.actor_lrr=0.1", "actor_lrr"),
         ("seed=abc", "seed"),
+        pytest.param("logger=tensorboard", "TensorboardLogger", marks=pytest.mark.skipif(
+            importlib.util.find_spec("tensorboard") is not None,
+            reason="tensorboard is installed")),
     ],
 )
 def test_bad_overrides_fail_fast_and_leave_no_run(tmp_path, override, message):
