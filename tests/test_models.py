@@ -103,3 +103,17 @@ def test_optimiser_groups_hold_every_trainable_parameter_with_its_learning_rate(
         optimizer.step()
         optimizer.zero_grad()
     assert not torch.allclose(learner.greedy(states(16)), before)
+
+
+def test_ddpg_targets_mask_terminal_states_and_bootstrap_truncated_ones():
+    from tests.test_naf import batch
+
+    cfg = OmegaConf.merge(OmegaConf.structured(ShipRLConfig),
+                          {"algo": OmegaConf.structured(DDPGConfig)})
+    loss = make_learner(cfg, PARAMS).loss
+    terminal = loss.value_estimator.value_estimate(
+        batch(16, terminated=True), target_params=loss._cached_target_params)
+    torch.testing.assert_close(terminal, torch.ones(16, 1))
+    data = batch(16, truncated=True)
+    truncated = loss.value_estimator.value_estimate(data, target_params=loss._cached_target_params)
+    assert not torch.allclose(truncated, torch.ones(16, 1))  # 1 + gamma * Q'(s', mu'(s'))

@@ -183,3 +183,31 @@ def test_config_resolves_from_a_non_editable_install_in_any_directory(tmp_path):
     probe = subprocess.run([sys.executable, "-c", "import shiprl; print(shiprl.__file__)"],
                            cwd=elsewhere, env=env, capture_output=True, text=True, timeout=120)
     assert probe.stdout.startswith(str(target))
+
+
+def test_resuming_a_finished_run_redoes_only_its_outputs(tmp_path):
+    run_dir = train(tmp_path, "run")
+    episodes = (run_dir / "episodes.csv").read_text()
+    before = json.loads((run_dir / "summary.json").read_text())
+    (run_dir / "policy.pt").unlink()
+    (run_dir / "summary.json").unlink()
+    result = shiprl(str(run_dir), cwd=tmp_path, module="shiprl.resume")
+    assert result.returncode == 0, result.stderr[-3000:]
+    after = json.loads((run_dir / "summary.json").read_text())
+    assert (run_dir / "policy.pt").is_file()
+    assert (run_dir / "episodes.csv").read_text() == episodes
+    for key in ("frames", "optim_steps", "episodes", "success_rate", "mean_return"):
+        assert after[key] == before[key], key
+
+
+def test_warm_up_frames_go_into_the_replay_buffer(tmp_path):
+    from shiprl.configs import compose_config
+    from shiprl.trainer import build
+
+    cfg = compose_config([*TINY, "collector.total_frames=384", "collector.init_random_frames=256",
+                          "eval.every_frames=0", "trainer.updates_per_frame=0.5"])
+    graph = build(cfg, tmp_path)
+    graph.trainer.train()
+    buffer = graph.trainer._modules["replay_buffer"].replay_buffer
+    assert len(buffer) == 384  # all three batches, the two warm-up batches included
+    assert graph.trainer._optim_count == 2 * 64  # updates start once 256 frames are in
