@@ -7,10 +7,11 @@ PYTHON     ?= python3
 VENV       ?= .venv
 TORCH_SPEC ?= torch==2.13.0
 ARGS       ?=
+SWEEP      ?= outputs/multirun/paper_sweep
 BIN        := $(VENV)/bin
 STAMP      := $(VENV)/.installed
 
-.PHONY: install train test test-fast lint bench sweep figures report clean
+.PHONY: install train test test-fast lint bench sweep figures report docs clean
 
 install: $(STAMP)
 
@@ -38,13 +39,25 @@ bench: install  ## environment and optimisation throughput, printed as tables
 
 sweep: install  ## the paper's sweep: 2 algorithms x 2 inits x 3 seeds, two jobs at a time
 	$(BIN)/python -m shiprl -m algo=ddpg,naf init=fixed,random seed=0,1,2 \
-		hydra/launcher=joblib hydra.launcher.n_jobs=2 trainer.progress_bar=false $(ARGS)
+		hydra/launcher=joblib hydra.launcher.n_jobs=2 trainer.progress_bar=false \
+		hydra.sweep.dir=$(SWEEP) $(ARGS)
 
 figures: install  ## figures for a run or multirun folder: make figures RUN=outputs/...
 	$(BIN)/python -m shiprl.plots $(RUN)
 
 report: install  ## Markdown table of a multirun folder: make report RUN=outputs/multirun/...
 	$(BIN)/python -m shiprl.report $(RUN)
+
+docs: install  ## README table and figures from the sweep folder SWEEP (make sweep's job order)
+	$(BIN)/python -m shiprl.plots $(SWEEP)
+	$(BIN)/python -m shiprl.report $(SWEEP)
+	cp $(SWEEP)/learning_curves.png docs/learning_curves.png
+	cp $(SWEEP)/0/train_trajectories.png docs/ddpg_fixed_train_trajectories.png
+	cp $(SWEEP)/6/train_trajectories.png docs/naf_fixed_train_trajectories.png
+	cp $(SWEEP)/3/greedy_trajectories.png docs/ddpg_random_greedy_trajectories.png
+	cp $(SWEEP)/9/greedy_trajectories.png docs/naf_random_greedy_trajectories.png
+	cp $(SWEEP)/9/success_map.png docs/naf_random_success_map.png
+	cp $(SWEEP)/report.md docs/report.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache build *.egg-info
