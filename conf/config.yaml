@@ -33,7 +33,7 @@ env:
 
 collector:
   frames_per_batch: 1024     # ship-steps collected between optimisation phases
-  total_frames: 163840       # training length in ship-steps (frames), 160 batches
+  total_frames: 196608       # training length in ship-steps (frames), 192 batches
   init_random_frames: 10240  # warm-up frames with uniform random actions (kept in the buffer)
 
 replay_buffer:               # TorchRL's TensorDictReplayBufferConfig

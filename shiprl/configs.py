@@ -58,7 +58,7 @@ class EnvConfig:
 @dataclass
 class CollectorConfig:
     frames_per_batch: int = 1024
-    total_frames: int = 163_840
+    total_frames: int = 196_608
     init_random_frames: int = 10_240
 
 
