@@ -284,6 +284,7 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
     final = summarize(rollout(policy, evaluation_starts(cfg, graph.params,
                                                         cfg.eval.final_num_starts),
                               graph.params, graph.reward))
+    final["evaluation_episodes"] = final.pop("episodes")
     summary = {
         "algo": cfg.algo.name,
         "init": cfg.env.init,
@@ -291,15 +292,13 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
         **final,
         "eval_starts": "fixed" if cfg.env.init == "fixed"
         else f"{cfg.eval.final_num_starts} random (seed {cfg.eval.seed})",
-        "training_episodes": graph.recorder.episodes,
+        "episodes": graph.recorder.episodes,  # training episodes
         "frames": frames,
         "optim_steps": trainer._optim_count,
         "wall_time_s": graph.clock.elapsed(),
         "first_success_90": graph.evaluator.first_target,
         "threads": cfg.threads,
     }
-    summary["evaluation_episodes"] = summary.pop("episodes")
-    summary["episodes"] = summary["training_episodes"]
     summary = {k: None if isinstance(v, float) and math.isnan(v) else v
                for k, v in summary.items()}  # JSON has no NaN: "no episode reached the gate"
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -310,9 +309,6 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
 
 
 def write_figures(run_dir: Path) -> None:
-    try:
-        from shiprl.plots import write_run_figures
-    except ImportError:  # plotting is optional at run time
-        log.warning("shiprl.plots unavailable: no figures written")
-        return
+    from shiprl.plots import write_run_figures  # matplotlib is imported only when drawing
+
     write_run_figures(run_dir)
