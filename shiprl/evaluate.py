@@ -13,7 +13,7 @@ Example::
     python -m shiprl.evaluate policy=outputs/2026-01-01/12-00-00 starts=random num_starts=5000
 
 This module also reads run folders for the figures and the report (:func:`load_run_config`,
-:func:`run_params`, :func:`run_reward`, :func:`load_policy`).
+:func:`load_policy`; task parameters come from :mod:`shiprl.validation`).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import json
 import math
 import sys
 from contextlib import contextmanager
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +35,7 @@ from shiprl.envs.dynamics import ShipParams
 from shiprl.envs.rewards import RewardParams
 from shiprl.envs.ship_env import sample_starts
 from shiprl.rollout import RolloutResult, rollout, summarize
+from shiprl.validation import reward_params, ship_params
 
 BASELINE_PREFIX = "baseline:"
 START_KINDS = ("fixed", "random")
@@ -65,27 +66,6 @@ def load_run_config(run_dir: str | Path):
         return OmegaConf.load(path)
     except Exception as err:  # a YAML syntax error: name the file
         raise ValueError(f"{path}: not a readable YAML config: {err}") from err
-
-
-def _section(cfg, dotted: str) -> dict:
-    from omegaconf import OmegaConf
-
-    node = OmegaConf.select(cfg, dotted) if cfg is not None else None
-    return OmegaConf.to_container(node, resolve=True) if node is not None else {}
-
-
-def run_params(cfg) -> ShipParams:
-    """``ShipParams`` from the config's ``env.params`` (absent fields keep their defaults)."""
-    known = {f.name for f in fields(ShipParams)}
-    given = _section(cfg, "env.params")
-    return ShipParams(**{k: v for k, v in given.items() if k in known})
-
-
-def run_reward(cfg) -> RewardParams:
-    """``RewardParams`` from the config's ``env.reward`` (absent fields keep their defaults)."""
-    known = {f.name for f in fields(RewardParams)}
-    given = _section(cfg, "env.reward")
-    return RewardParams(**{k: v for k, v in given.items() if k in known})
 
 
 def load_policy(path: str | Path, params: ShipParams | None = None):
@@ -156,7 +136,7 @@ def load_controller(spec: str, seed: int = 0, max_steps: int | None = None) -> C
     elif kind == "file" and (Path(target).parent / ".hydra" / "config.yaml").is_file():
         run_dir = Path(target).parent
     cfg = load_run_config(run_dir) if run_dir is not None else None
-    params, reward = run_params(cfg), run_reward(cfg)
+    params, reward = ship_params(cfg), reward_params(cfg)
     if max_steps is not None:
         params = replace(params, max_steps=max_steps)
     if kind == "baseline":

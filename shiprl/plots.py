@@ -38,10 +38,11 @@ from shiprl.baselines import PursuitController, RandomController
 from shiprl.envs.dynamics import ShipParams
 from shiprl.envs.rewards import RewardParams
 from shiprl.envs.ship_env import FIXED_START, sample_starts
-from shiprl.evaluate import load_policy, load_run_config, one_cpu_thread, run_params, run_reward
+from shiprl.evaluate import load_policy, load_run_config, one_cpu_thread
 from shiprl.render import draw_field, draw_ship
 from shiprl.report import is_multirun, job_dirs, t_quantile95
 from shiprl.rollout import OUT_OF_BOUNDS, PASSED, TIMED_OUT, rollout
+from shiprl.validation import reward_params, ship_params
 
 DPI = 100
 SIZES = {  # inches at DPI; the multirun figure is 4 inches tall per init
@@ -178,7 +179,7 @@ def plot_learning_curve(run_dir, out=None, random_episodes: int = 200) -> Path:
     run_dir = Path(run_dir)
     ep = read_episodes(run_dir / "episodes.csv")
     info, cfg = run_info(run_dir), load_run_config(run_dir)
-    level = random_level(run_params(cfg), run_reward(cfg), str(info["init"]), random_episodes)
+    level = random_level(ship_params(cfg), reward_params(cfg), str(info["init"]), random_episodes)
     fig = _figure("learning_curve")
     ax_ret, ax_ok = fig.subplots(2, 1, sharex=True)
     x = ep["episode"]
@@ -206,7 +207,7 @@ def plot_train_trajectories(run_dir, out=None) -> Path:
     """All training paths on the field, purple (first episode) to red (last)."""
     run_dir = Path(run_dir)
     xy, offsets = read_trajectories(run_dir / "train_trajectories.npz")
-    params, info = run_params(load_run_config(run_dir)), run_info(run_dir)
+    params, info = ship_params(load_run_config(run_dir)), run_info(run_dir)
     n_episodes = max(1, len(offsets) - 1)
     episode = np.searchsorted(offsets, np.arange(len(xy)), side="right") - 1
     same = episode[:-1] == episode[1:]
@@ -242,7 +243,7 @@ def plot_greedy_trajectories(run_dir, out=None, starts=None) -> Path:
     """The run's greedy policy from :func:`greedy_starts` (or given starts), by outcome."""
     run_dir = Path(run_dir)
     cfg = load_run_config(run_dir)
-    params, reward, info = run_params(cfg), run_reward(cfg), run_info(run_dir)
+    params, reward, info = ship_params(cfg), reward_params(cfg), run_info(run_dir)
     policy = load_policy(run_dir / "policy.pt", params)
     starts = greedy_starts(params) if starts is None else torch.as_tensor(starts).reshape(-1, 4)
     with one_cpu_thread():
@@ -281,7 +282,7 @@ def success_grid(controller, params: ShipParams, grid: int = MAP_GRID,
 def plot_success_map(run_dir, out=None, grid: int = MAP_GRID) -> Path:
     """Outcome and steps to the gate over a grid of starts, learned policy vs pursuit."""
     run_dir = Path(run_dir)
-    params, info = run_params(load_run_config(run_dir)), run_info(run_dir)
+    params, info = ship_params(load_run_config(run_dir)), run_info(run_dir)
     horizon = min(params.max_steps, MAP_MAX_STEPS)
     maps = {
         "learned policy": success_grid(load_policy(run_dir / "policy.pt", params), params, grid),
@@ -366,7 +367,7 @@ def plot_multirun_learning_curves(folder, out=None, random_episodes: int = 200) 
     axes = np.atleast_2d(fig.subplots(len(groups), 2, squeeze=False))
     for row, init in enumerate(sorted(groups)):
         cfg = load_run_config(tasks[init])
-        level = random_level(run_params(cfg), run_reward(cfg), init, random_episodes)
+        level = random_level(ship_params(cfg), reward_params(cfg), init, random_episodes)
         for col, (column, label) in enumerate((("return", "return per episode"),
                                                ("success", "success rate"))):
             ax = axes[row, col]

@@ -27,10 +27,9 @@ from shiprl.evaluate import (
     evaluate_controllers,
     load_run_config,
     make_starts,
-    run_params,
-    run_reward,
 )
 from shiprl.rollout import wilson_interval
+from shiprl.validation import reward_params, ship_params
 
 REQUIRED_KEYS = (
     "algo", "init", "seed", "success_rate", "success_ci95", "mean_steps_to_gate",
@@ -220,7 +219,7 @@ def baseline_rows(
     rows, used = [], {}
     for init in sorted({job.key[1] for job in jobs}):
         cfg = load_run_config(next(j for j in jobs if j.key[1] == init).path)
-        params, reward = run_params(cfg), run_reward(cfg)
+        params, reward = ship_params(cfg), reward_params(cfg)
         count = int(num_starts or _select(cfg, "eval.final_num_starts", DEFAULT_NUM_STARTS))
         seed = int(start_seed if start_seed is not None
                    else _select(cfg, "eval.seed", DEFAULT_START_SEED))

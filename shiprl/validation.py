@@ -8,8 +8,9 @@ Each error names the key, its value and what is allowed.
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from shiprl.envs import RewardParams, ShipParams
 from shiprl.envs.ship_env import INITS
@@ -41,23 +42,27 @@ def _get(cfg: DictConfig, key: str):
     return node
 
 
-def ship_params(cfg: DictConfig) -> ShipParams:
-    p = cfg.env.params
+def _from_section(cfg: DictConfig | None, section: str, cls):
+    """``cls`` built from the config section's fields; absent fields (or an absent config,
+    e.g. a run folder without one) keep the paper's defaults, unknown ones are ignored."""
+    node = OmegaConf.select(cfg, section) if cfg is not None else None
+    given = OmegaConf.to_container(node, resolve=True) if node is not None else {}
+    known = {f.name for f in fields(cls)}
+    return cls(**{k: v for k, v in given.items() if k in known})
+
+
+def ship_params(cfg: DictConfig | None) -> ShipParams:
+    """:class:`ShipParams` from ``env.params``; a bad value raises :class:`ConfigError`."""
     try:
-        return ShipParams(
-            time_constant=p.time_constant, speed=p.speed, dt=p.dt, field_size=p.field_size,
-            gate_start=tuple(p.gate_start), gate_end=tuple(p.gate_end), max_rate=p.max_rate,
-            max_steps=p.max_steps,
-        )
+        return _from_section(cfg, "env.params", ShipParams)
     except ValueError as err:
         raise ConfigError(f"env.params.{err}") from None
 
 
-def reward_params(cfg: DictConfig) -> RewardParams:
-    r = cfg.env.reward
+def reward_params(cfg: DictConfig | None) -> RewardParams:
+    """:class:`RewardParams` from ``env.reward``; a bad value raises :class:`ConfigError`."""
     try:
-        return RewardParams(kind=r.kind, success_bonus=r.success_bonus,
-                            failure_penalty=r.failure_penalty)
+        return _from_section(cfg, "env.reward", RewardParams)
     except ValueError as err:
         raise ConfigError(f"env.reward.{err}") from None
 
