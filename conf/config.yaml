@@ -7,7 +7,7 @@ defaults:
   - optimizer: adam          # TorchRL's registered optimizer config (torch.optim.Adam)
   - logger: csv              # TorchRL logger: csv | tensorboard | wandb | ... (if installed)
   - _self_
-  - algo: ddpg               # learner: ddpg | naf  (conf/algo/*.yaml)
+  - algo: ddpg               # learner: ddpg | naf | td3 | sac  (conf/algo/*.yaml)
   - init: random             # start states: fixed | random  (conf/init/*.yaml)
 
 seed: 0                      # seeds torch, the environment's start states and the OU noise
@@ -52,11 +52,13 @@ exploration:                 # Ornstein-Uhlenbeck noise on the normalised action
   eps_end: 0.1               # final multiplier, reached after annealing_frames (= eps_init: no annealing)
   annealing_frames: 100000   # frames over which the multiplier goes from eps_init to eps_end
 
-eval:                        # greedy (noise-free) evaluation of the current policy
-  every_frames: 20000        # periodic evaluation interval in frames (0 disables)
-  num_starts: 100            # random start states of the periodic evaluation (init=random)
-  final_num_starts: 1000     # random start states of the final evaluation in summary.json
-  seed: 12345                # seed of the evaluation start states (the same for every run)
+eval:                        # greedy (noise-free) evaluation; init=fixed uses the fixed start for both sets
+  every_frames: 10240        # periodic validation interval in frames (0: only at the end)
+  validation_starts: 500     # random starts of the periodic validation (model selection, early stopping)
+  validation_seed: 2024      # seed of the validation starts (must differ from test_seed)
+  test_starts: 1000          # random starts of the final test of policy.pt and policy_last.pt (summary.json)
+  test_seed: 12345           # seed of the test starts (the same for every run; nothing is tuned on it)
+  target_success: 0.97       # summary.json reports the frames and time to the first validation at this success
 
 trainer:
   updates_per_frame: 0.25    # optimisation steps per collected frame
@@ -66,12 +68,16 @@ trainer:
   progress_bar: true         # tqdm progress bar on stderr
   trajectory_stride: 10      # keep every n-th position of training episodes for the figures
   figures: true              # write the run's figures at the end of training
+  select_best: true          # policy.pt = the best validated policy (false: the last one); policy_last.pt is always the last
+  early_stop:                # stop training early, judged on the periodic validation (null = off)
+    target_success: null     # stop once validation success reaches this
+    patience: null           # stop after this many validations without a better policy
 
 hydra:
   help:
     app_name: shiprl
     template: |-
-      shiprl: learn to steer an underactuated ship through a gate (DDPG, NAF).
+      shiprl: learn to steer an underactuated ship through a gate (DDPG, NAF, TD3, SAC).
 
       Usage: python -m shiprl [group=option ...] [key=value ...]
              python -m shiprl -m algo=ddpg,naf init=fixed,random seed=0,1,2   (a sweep)
@@ -79,7 +85,7 @@ hydra:
              python -m shiprl.resume RUN_DIR collector.total_frames=N     (continue a run)
 
       == Configuration groups ==
-      algo: ddpg, naf                      the learner (conf/algo/)
+      algo: ddpg, naf, td3, sac            the learner (conf/algo/)
       init: fixed, random                  the start states (conf/init/)
       optimizer: adam, adamw, ...          TorchRL's registered optimizer configs
       logger: csv, tensorboard, wandb, ... TorchRL's loggers (the package must be installed)

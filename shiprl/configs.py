@@ -95,6 +95,32 @@ class DDPGConfig(AlgoConfig):
 
 
 @dataclass
+class TD3Config(DDPGConfig):
+    name: str = "td3"
+    tau: float = 0.005
+    actor_lr: float = 1e-3
+    critic_lr: float = 1e-3
+    policy_delay: int = 2
+    policy_noise: float = 0.2
+    noise_clip: float = 0.5
+    exploration_std: float = 0.1
+    loss_function: str = "l2"
+
+
+@dataclass
+class SACConfig(DDPGConfig):
+    name: str = "sac"
+    tau: float = 0.005
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    alpha_lr: float = 3e-4
+    alpha_init: float = 1.0
+    learn_alpha: bool = True
+    target_entropy: Any = "auto"
+    loss_function: str = "l2"
+
+
+@dataclass
 class NAFConfig(AlgoConfig):
     name: str = "naf"
     hidden: list[int] = field(default_factory=lambda: [200, 200])
@@ -106,10 +132,18 @@ class NAFConfig(AlgoConfig):
 
 @dataclass
 class EvalConfig:
-    every_frames: int = 20_000
-    num_starts: int = 100
-    final_num_starts: int = 1000
-    seed: int = 12345
+    every_frames: int = 10_240
+    validation_starts: int = 500
+    validation_seed: int = 2024
+    test_starts: int = 1000
+    test_seed: int = 12345
+    target_success: float = 0.97
+
+
+@dataclass
+class EarlyStopConfig:
+    target_success: float | None = None
+    patience: int | None = None
 
 
 @dataclass
@@ -121,6 +155,8 @@ class TrainerConfig:
     progress_bar: bool = True
     trajectory_stride: int = 10
     figures: bool = True
+    select_best: bool = True
+    early_stop: EarlyStopConfig = field(default_factory=EarlyStopConfig)
 
 
 @dataclass
@@ -147,6 +183,8 @@ def register_configs() -> None:
     cs.store(name="shiprl_schema", node=ShipRLConfig)
     cs.store(group="algo", name="ddpg_schema", node=DDPGConfig)
     cs.store(group="algo", name="naf_schema", node=NAFConfig)
+    cs.store(group="algo", name="td3_schema", node=TD3Config)
+    cs.store(group="algo", name="sac_schema", node=SACConfig)
 
 
 register_configs()

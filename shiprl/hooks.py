@@ -22,8 +22,8 @@ from shiprl.rollout import rollout, summarize
 
 EPISODE_COLUMNS = ["episode", "frames", "return", "length", "success", "out_of_bounds",
                    "timed_out"]
-EVAL_COLUMNS = ["frames", "episodes", "success_rate", "out_of_bounds_rate", "timeout_rate",
-                "mean_steps_to_gate", "mean_return"]
+EVAL_COLUMNS = ["frames", "episodes", "wall_time_s", "success_rate", "out_of_bounds_rate",
+                "timeout_rate", "mean_steps_to_gate", "mean_return"]
 
 
 class CsvTable:
@@ -137,21 +137,52 @@ class EpisodeRecorder(TrainerHookBase):
         self.table.truncate(self.episodes)
 
 
+def _better(summary: dict, best: dict | None) -> bool:
+    """Higher validation success wins; at equal success, fewer mean steps to the gate."""
+    if best is None:
+        return True
+    if summary["success_rate"] != best["success_rate"]:
+        return summary["success_rate"] > best["success_rate"]
+
+    def steps(s: dict) -> float:
+        value = s["mean_steps_to_gate"]
+        return math.inf if value is None or math.isnan(value) else value
+
+    return steps(summary) < steps(best)
+
+
 class GreedyEvaluator(TrainerHookBase):
-    """Every ``every_frames`` frames, roll the noise-free policy from fixed evaluation starts;
-    rows go to ``evaluations.csv`` and the logger, and the first evaluation reaching
-    ``target`` success is remembered (episodes and frames it took)."""
+    """Validation and model selection.
+
+    Every ``every_frames`` frames, roll the noise-free policy from the validation starts (their
+    own seed, never the test starts of ``summary.json``); rows go to ``evaluations.csv`` and
+    the logger. The evaluator keeps:
+
+    - ``best``: the best evaluation so far (validation success, ties broken by mean steps to
+      the gate) and ``best_state``, the greedy policy's weights then; both are checkpointed, so
+      a resumed run selects exactly as an uninterrupted one;
+    - ``first_target``: the first evaluation reaching ``target`` success (episodes, frames and
+      wall time it took);
+    - early stopping: when ``stop_at`` success is reached, or ``patience`` evaluations passed
+      without a better one, it asks the trainer to stop and records ``stop_reason``.
+    """
 
     def __init__(self, policy, starts: torch.Tensor, params, reward, run_dir: Path,
-                 every_frames: int, recorder: EpisodeRecorder, target: float = 0.9):
+                 every_frames: int, recorder: EpisodeRecorder, clock: RunClock,
+                 target: float = 0.97, stop_at: float | None = None,
+                 patience: int | None = None):
         self.policy, self.starts, self.params, self.reward = policy, starts, params, reward
         self.every_frames = every_frames
-        self.recorder = recorder
-        self.target = target
+        self.recorder, self.clock = recorder, clock
+        self.target, self.stop_at, self.patience = target, stop_at, patience
         self.table = CsvTable(Path(run_dir) / "evaluations.csv", EVAL_COLUMNS)
         self.rows = 0
         self.last_frames = 0
-        self.first_target: dict = {"episode": None, "frames": None}
+        self.first_target: dict = {"episode": None, "frames": None, "wall_time_s": None}
+        self.best: dict | None = None
+        self.best_state: dict | None = None
+        self.since_best = 0
+        self.stop_reason: str | None = None
         self.trainer: Trainer | None = None
 
     def register(self, trainer: Trainer, name: str = "greedy_evaluator") -> None:
@@ -163,32 +194,50 @@ class GreedyEvaluator(TrainerHookBase):
         frames = self.trainer.collected_frames
         if self.every_frames and frames - self.last_frames >= self.every_frames:
             self.evaluate(frames)
+            if self.stop_reason is not None:
+                self.trainer.request_stop(self.stop_reason)
 
     def evaluate(self, frames: int) -> dict:
         self.last_frames = frames
         summary = summarize(rollout(self.policy, self.starts, self.params, self.reward))
-        episodes = self.recorder.episodes
-        self.table.append([[frames, episodes] + [summary[k] for k in EVAL_COLUMNS[2:]]])
+        episodes, wall = self.recorder.episodes, self.clock.elapsed()
+        self.table.append([[frames, episodes, wall] + [summary[k] for k in EVAL_COLUMNS[3:]]])
         self.rows += 1
-        if summary["success_rate"] >= self.target and self.first_target["frames"] is None:
-            self.first_target = {"episode": episodes, "frames": frames}
+        success = summary["success_rate"]
+        if success >= self.target and self.first_target["frames"] is None:
+            self.first_target = {"episode": episodes, "frames": frames, "wall_time_s": wall}
+        if _better(summary, self.best):
+            self.best = {"evaluation": self.rows, "frames": frames, "episode": episodes,
+                         "wall_time_s": wall, "success_rate": success,
+                         "mean_steps_to_gate": summary["mean_steps_to_gate"]}
+            self.best_state = {k: v.detach().clone() for k, v in
+                               self.policy.state_dict().items()}
+            self.since_best = 0
+        else:
+            self.since_best += 1
+        if self.stop_at is not None and success >= self.stop_at:
+            self.stop_reason = (f"validation success {success:.3f} reached the target "
+                                f"{self.stop_at} at {frames} frames")
+        elif self.patience is not None and self.since_best >= self.patience:
+            self.stop_reason = (f"no better validation success for {self.since_best} "
+                                f"evaluations at {frames} frames")
         if self.trainer is not None:
-            self.trainer._log(**{f"eval/{k}": summary[k] for k in EVAL_COLUMNS[2:]
+            self.trainer._log(**{f"eval/{k}": summary[k] for k in EVAL_COLUMNS[3:]
                                  if not math.isnan(summary[k])})
-            self.trainer._log(log_pbar=True, eval_success=summary["success_rate"])
+            self.trainer._log(log_pbar=True, eval_success=success)
         return summary
 
     def state_dict(self) -> dict:
         return {"rows": self.rows, "last_frames": self.last_frames,
-                "first_episode": -1 if self.first_target["episode"] is None
-                else self.first_target["episode"],
-                "first_frames": -1 if self.first_target["frames"] is None
-                else self.first_target["frames"]}
+                "first_target": dict(self.first_target), "best": self.best,
+                "best_state": self.best_state, "since_best": self.since_best,
+                "stop_reason": self.stop_reason}
 
     def load_state_dict(self, state: dict) -> None:
         self.rows, self.last_frames = int(state["rows"]), int(state["last_frames"])
-        ep, fr = int(state["first_episode"]), int(state["first_frames"])
-        self.first_target = {"episode": None if ep < 0 else ep, "frames": None if fr < 0 else fr}
+        self.first_target = dict(state["first_target"])
+        self.best, self.best_state = state["best"], state["best_state"]
+        self.since_best, self.stop_reason = int(state["since_best"]), state["stop_reason"]
         self.table.truncate(self.rows)
 
 
@@ -203,18 +252,21 @@ class StatelessHook(TrainerHookBase):
 
 
 class ExplorationAnnealer(StatelessHook):
-    """Advances the OU module's noise multiplier by the frames of each batch."""
+    """Advances an exploration module's noise schedule (TorchRL's OU or additive Gaussian
+    module, ``step(frames)``) by the frames of each batch and logs its noise multiplier."""
 
-    def __init__(self, ou_module):
-        self.ou = ou_module
+    def __init__(self, module):
+        self.module = module
 
     def register(self, trainer: Trainer, name: str = "exploration_annealer") -> None:
         self.trainer = trainer
         trainer.register_op("post_steps", self)
 
     def __call__(self) -> None:
-        self.ou.step(self.trainer.collector.frames_per_batch)
-        self.trainer._log(exploration_eps=float(self.ou.eps))
+        self.module.step(self.trainer.collector.frames_per_batch)
+        scale = getattr(self.module, "eps", None)  # OU: eps; additive Gaussian: sigma
+        self.trainer._log(exploration_eps=float(scale if scale is not None
+                                                else self.module.sigma))
 
 
 class RunClock(TrainerHookBase):
@@ -256,10 +308,18 @@ class NonFiniteLossError(FloatingPointError):
 
 
 class GuardedOptimizationStepper(DefaultOptimizationStepper):
-    """TorchRL's default stepper, refusing to apply a step whose loss is NaN or Inf."""
+    """TorchRL's default stepper, refusing to apply a step whose loss is NaN or Inf.
+
+    The algorithm computes the losses and says which of them this step back-propagates
+    (TD3's delayed actor); every term is still returned, so the logged means stay complete.
+    """
+
+    def __init__(self, algorithm):
+        super().__init__()
+        self.algorithm = algorithm
 
     def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
-        losses = trainer.compute_loss(sub_batch)
+        losses = self.algorithm.compute_losses(sub_batch)
         for key, value in losses.items():
             if key.startswith("loss") and not bool(torch.isfinite(value).all()):
                 raise NonFiniteLossError(
@@ -267,7 +327,9 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
                     f"(frame {trainer.collected_frames}): training stopped before applying "
                     "it; try a smaller learning rate or algo.clip_grad_norm"
                 )
-        items = [v for k, v in losses.items() if k.startswith("loss")]
+        applied = self.algorithm.applied_losses(trainer._optim_count)
+        items = [v for k, v in losses.items()
+                 if k.startswith("loss") and (applied is None or k in applied)]
         sum(items).backward()
         grad_norm = self._compute_and_clip_grad_norm(
             trainer.optimizer, trainer.clip_grad_norm, trainer.clip_norm
@@ -282,3 +344,19 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
         trainer.optimizer.step()
         trainer.optimizer.zero_grad()
         return losses.detach()
+
+
+class TargetUpdater(StatelessHook):
+    """The soft target update after each optimisation step the algorithm asks it for
+    (TorchRL's ``TargetNetUpdaterHook.register`` would attach it once per batch)."""
+
+    def __init__(self, updater, algorithm):
+        self.updater, self.algorithm = updater, algorithm
+
+    def register(self, trainer: Trainer, name: str = "target_updater") -> None:
+        self.trainer = trainer
+        trainer.register_op("post_optim", self)
+
+    def __call__(self) -> None:
+        if self.algorithm.updates_targets(self.trainer._optim_count):
+            self.updater.step()

@@ -81,6 +81,39 @@ class DDPGActor(nn.Module):
         return self.max_rate * torch.tanh(self.head(self.body(self.features(state))))
 
 
+class GaussianActor(nn.Module):
+    """SAC's actor body: 2 x 200 ReLU with heads for the location and scale of a Gaussian in
+    the pre-tanh space of the normalised action. ``TanhNormal`` with bounds +-max_rate turns
+    it into a rate in rad/s; its deterministic action is ``max_rate * tanh(loc)``
+    (:class:`GaussianActorMean`, the exported greedy policy)."""
+
+    def __init__(self, params: ShipParams, hidden=(200, 200), features: str = "state",
+                 final_init: float = 3e-3, min_scale: float = 1e-4):
+        super().__init__()
+        self.features = StateFeatures(params, features)
+        self.body = _mlp([self.features.out_features, *hidden])
+        self.head = _small_uniform(nn.Linear(hidden[-1], 2), final_init)
+        self.max_rate = params.max_rate
+        self.min_scale = min_scale
+
+    def forward(self, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(loc, scale), each [..., 1]; scale = softplus(.) + min_scale is positive."""
+        loc, raw_scale = self.head(self.body(self.features(state))).chunk(2, -1)
+        return loc, nn.functional.softplus(raw_scale) + self.min_scale
+
+
+class GaussianActorMean(nn.Module):
+    """The deterministic (greedy) action of a :class:`GaussianActor` in rad/s: the tanh of
+    its location, scaled to the rate bound (shares the actor's parameters)."""
+
+    def __init__(self, actor: GaussianActor):
+        super().__init__()
+        self.actor = actor
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        return self.actor.max_rate * torch.tanh(self.actor(state)[0])
+
+
 class DDPGCritic(nn.Module):
     """Q(s, a): 400 then 300 ReLU; the (normalised) action enters at the second hidden layer."""
 
@@ -179,6 +212,8 @@ def count_parameters(module: nn.Module) -> int:
 __all__ = [
     "DDPGActor",
     "DDPGCritic",
+    "GaussianActor",
+    "GaussianActorMean",
     "NAFNetwork",
     "NAFPolicy",
     "NAFQValue",

@@ -1,16 +1,19 @@
 """The trainer graph, built from a composed Hydra config.
 
     ShipSteeringEnv (+ InitTracker, RewardSum) -> Collector (OU-noisy policy)
-      -> TensorDictReplayBuffer (LazyTensorStorage) -> DDPGLoss | NAFLoss -> Adam
-      -> SoftUpdate -> torchrl.trainers.Trainer with hooks (episodes, evaluation, checkpoints)
+      -> TensorDictReplayBuffer (LazyTensorStorage) -> the algorithm's loss (DDPG, TD3, SAC,
+      NAF: shiprl.algorithms) -> Adam -> SoftUpdate -> torchrl.trainers.Trainer with hooks
+      (episodes, validation and model selection, early stopping, checkpoints)
 
 One ``make_*`` factory per node, in the style of TorchRL's sota-implementations; the config
-is read here only, never inside the training loop. :func:`run` trains, then exports
-``policy.pt``, writes ``summary.json`` and the figures.
+is read here only, never inside the training loop. :func:`run` trains, then exports the
+selected ``policy.pt`` and the last ``policy_last.pt``, writes ``summary.json`` and the
+figures.
 """
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 import math
@@ -20,16 +23,14 @@ from pathlib import Path
 import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
-from tensordict.nn import TensorDictModule, TensorDictSequential
-from torch import nn
 from torchrl.checkpoint import Checkpoint, CheckpointRotation
 from torchrl.collectors import Collector
 from torchrl.envs import Compose, EnvBase, InitTracker, RewardSum, SerialEnv, TransformedEnv
 from torchrl.envs.utils import ExplorationType
-from torchrl.modules import OrnsteinUhlenbeckProcessModule, ValueOperator
-from torchrl.objectives import DDPGLoss, LossModule, SoftUpdate
-from torchrl.trainers import ReplayBufferTrainer, TargetNetUpdaterHook, Trainer, UpdateWeights
+from torchrl.objectives import SoftUpdate
+from torchrl.trainers import ReplayBufferTrainer, Trainer, UpdateWeights
 
+from shiprl.algorithms import ALGORITHMS, Algorithm
 from shiprl.envs import RewardParams, ShipParams, ShipSteeringEnv, sample_starts
 from shiprl.export import export_policy
 from shiprl.hooks import (
@@ -39,9 +40,8 @@ from shiprl.hooks import (
     GuardedOptimizationStepper,
     LossLogger,
     RunClock,
+    TargetUpdater,
 )
-from shiprl.models import DDPGActor, DDPGCritic, NAFNetwork, NAFPolicy, NAFQValue
-from shiprl.objectives import NAFLoss
 from shiprl.rollout import rollout, summarize
 from shiprl.validation import ConfigError, reward_params, ship_params, validate_config
 
@@ -64,58 +64,10 @@ def make_env(cfg: DictConfig, params: ShipParams, reward: RewardParams) -> EnvBa
     return env
 
 
-@dataclass
-class Learner:
-    """The networks and loss of one algorithm."""
-
-    greedy: nn.Module  # raw state -> rate (rad/s), the policy that is evaluated and exported
-    policy: TensorDictModule  # the same, reading "observation" and writing "action"
-    loss: LossModule
-    param_groups: list[dict]  # optimiser parameter groups with their learning rates
-
-
-def make_learner(cfg: DictConfig, params: ShipParams) -> Learner:
-    algo = cfg.algo
-    if algo.name == "ddpg":
-        actor = DDPGActor(params, tuple(algo.actor_hidden), algo.features, algo.actor_final_init)
-        critic = DDPGCritic(params, tuple(algo.critic_hidden), algo.features,
-                            algo.critic_final_init)
-        policy = TensorDictModule(actor, in_keys=["observation"], out_keys=["action"])
-        value = ValueOperator(critic, in_keys=["observation", "action"])
-        loss = DDPGLoss(policy, value, delay_actor=True, delay_value=True)
-        groups = [
-            {"params": list(loss.actor_network_params.values(True, True)), "lr": algo.actor_lr},
-            {"params": list(loss.value_network_params.values(True, True)), "lr": algo.critic_lr},
-        ]
-        greedy = actor
-    else:
-        net = NAFNetwork(params, tuple(algo.hidden), algo.features, algo.final_init,
-                         algo.log_diag_clamp)
-        greedy = NAFPolicy(net)
-        policy = TensorDictModule(greedy, in_keys=["observation"], out_keys=["action"])
-        q_net = TensorDictModule(NAFQValue(net), in_keys=["observation", "action"],
-                                 out_keys=["state_action_value", "state_value", "loc"])
-        loss = NAFLoss(q_net)
-        groups = [{"params": list(loss.q_network_params.values(True, True)), "lr": algo.lr}]
-    loss.make_value_estimator(gamma=algo.gamma)
-    return Learner(greedy, policy, loss, groups)
-
-
-def make_exploration(cfg: DictConfig, policy: TensorDictModule, env: EnvBase, params):
-    """Policy + Ornstein-Uhlenbeck noise. The noise is defined on the normalised action
-    a / max_rate, so its sigma is scaled by max_rate to act on rad/s. The OU module sits
-    flat in the sequence next to the actor (see TorchRL's weight-update constraints)."""
-    ex = cfg.exploration
-    ou = OrnsteinUhlenbeckProcessModule(
-        spec=env.action_spec,
-        eps_init=ex.eps_init,
-        eps_end=ex.eps_end,
-        annealing_num_steps=ex.annealing_frames,
-        theta=ex.theta,
-        sigma=ex.sigma * params.max_rate,
-        dt=ex.dt,
-    )
-    return TensorDictSequential(policy, ou), ou
+def make_learner(cfg: DictConfig, params: ShipParams) -> Algorithm:
+    """The learner of ``algo.name`` (:data:`shiprl.algorithms.ALGORITHMS`): its greedy
+    policy, collector policy with exploration, loss and optimiser parameter groups."""
+    return ALGORITHMS[cfg.algo.name](cfg.algo, cfg.exploration, params)
 
 
 def make_collector(cfg: DictConfig, env: EnvBase, policy) -> Collector:
@@ -152,18 +104,22 @@ def make_logger(cfg: DictConfig, run_dir: Path):
     return instantiate(cfg.logger, **kwargs)
 
 
-def evaluation_starts(cfg: DictConfig, params: ShipParams, count: int) -> torch.Tensor:
-    """The fixed start for init=fixed, else ``count`` random starts drawn with eval.seed."""
+def evaluation_starts(cfg: DictConfig, params: ShipParams, split: str) -> torch.Tensor:
+    """The start states of ``split``: "validation" (periodic evaluation, model selection,
+    early stopping) or "test" (summary.json), each drawn with its own seed. For init=fixed
+    both are the fixed start, the only start of that task."""
+    if split not in ("validation", "test"):
+        raise ValueError(f"split={split!r} is invalid: expected 'validation' or 'test'")
     if cfg.env.init == "fixed":
         return sample_starts(1, "fixed", params, None)
-    generator = torch.Generator().manual_seed(cfg.eval.seed)
-    return sample_starts(count, "random", params, generator)
+    count, seed = cfg.eval[f"{split}_starts"], cfg.eval[f"{split}_seed"]
+    return sample_starts(count, "random", params, torch.Generator().manual_seed(seed))
 
 
 @dataclass
 class TrainingGraph:
     trainer: Trainer
-    learner: Learner
+    learner: Algorithm
     recorder: EpisodeRecorder
     evaluator: GreedyEvaluator
     clock: RunClock
@@ -180,10 +136,9 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
     params, reward = ship_params(cfg), reward_params(cfg)
     env = make_env(cfg, params, reward)
     learner = make_learner(cfg, params)
-    explore_policy, ou = make_exploration(cfg, learner.policy, env, params)
-    collector = make_collector(cfg, env, explore_policy)
+    collector = make_collector(cfg, env, learner.collector_policy)
     replay_buffer = instantiate(cfg.replay_buffer)
-    optimizer = instantiate(cfg.optimizer)(learner.param_groups)
+    optimizer = instantiate(cfg.optimizer)(learner.param_groups())
     updates = round(cfg.collector.frames_per_batch * cfg.trainer.updates_per_frame)
     clip = cfg.algo.clip_grad_norm
     trainer = Trainer(
@@ -193,7 +148,7 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
         optim_steps_per_batch=updates,
         loss_module=learner.loss,
         optimizer=optimizer,
-        optimization_stepper=GuardedOptimizationStepper(),
+        optimization_stepper=GuardedOptimizationStepper(learner),
         logger=logger,
         clip_grad_norm=clip is not None,
         clip_norm=clip,
@@ -210,21 +165,21 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
     FlatReplayBufferTrainer(replay_buffer, batch_size=cfg.replay_buffer.batch_size).register(
         trainer
     )
-    # The soft target update follows every optimisation step (TargetNetUpdaterHook.register
-    # would attach it once per batch).
-    trainer.register_op("post_optim", TargetNetUpdaterHook(SoftUpdate(learner.loss,
-                                                                      tau=cfg.algo.tau)))
-    ExplorationAnnealer(ou).register(trainer)
-    trainer.exploration_module = ou  # checkpointed with the run
+    TargetUpdater(SoftUpdate(learner.loss, tau=cfg.algo.tau), learner).register(trainer)
+    if learner.exploration is not None:
+        ExplorationAnnealer(learner.exploration).register(trainer)
+        trainer.exploration_module = learner.exploration  # checkpointed with the run
     UpdateWeights(collector, update_weights_interval=1).register(trainer)
     LossLogger().register(trainer)
-    evaluator = GreedyEvaluator(
-        learner.greedy, evaluation_starts(cfg, params, cfg.eval.num_starts), params, reward,
-        run_dir, cfg.eval.every_frames, recorder,
-    )
-    evaluator.register(trainer)
     clock = RunClock()
     clock.register(trainer)
+    stop = cfg.trainer.early_stop
+    evaluator = GreedyEvaluator(
+        learner.greedy, evaluation_starts(cfg, params, "validation"), params, reward,
+        run_dir, cfg.eval.every_frames, recorder, clock, target=cfg.eval.target_success,
+        stop_at=stop.target_success, patience=stop.patience,
+    )
+    evaluator.register(trainer)
     return TrainingGraph(trainer, learner, recorder, evaluator, clock, params, reward)
 
 
@@ -261,7 +216,8 @@ def prepare(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> Train
 def train(cfg: DictConfig, run_dir: str | Path, graph: TrainingGraph) -> dict:
     """Train until ``collector.total_frames`` (nothing to do for a finished run being
     resumed), then write the run's outputs."""
-    if graph.trainer.collected_frames < cfg.collector.total_frames:
+    stopped = graph.evaluator.stop_reason is not None  # an early-stopped run being resumed
+    if graph.trainer.collected_frames < cfg.collector.total_frames and not stopped:
         with graph.trainer.stop_on_signal():
             graph.trainer.train()
     return finish(cfg, Path(run_dir), graph)
@@ -272,40 +228,75 @@ def run(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> dict:
     return train(cfg, run_dir, prepare(cfg, run_dir, resume))
 
 
+def _test(policy_path: Path, cfg: DictConfig, graph: TrainingGraph) -> dict:
+    """Greedy results of an exported policy on the test starts."""
+    policy = torch.jit.load(str(policy_path))
+    result = summarize(rollout(policy, evaluation_starts(cfg, graph.params, "test"),
+                               graph.params, graph.reward))
+    result["evaluation_episodes"] = result.pop("episodes")
+    return result
+
+
+def _stop_reason(cfg: DictConfig, graph: TrainingGraph) -> str:
+    if graph.evaluator.stop_reason is not None:
+        return graph.evaluator.stop_reason
+    if graph.trainer.collected_frames >= cfg.collector.total_frames:
+        return f"collector.total_frames={cfg.collector.total_frames} reached"
+    return f"interrupted at {graph.trainer.collected_frames} frames"
+
+
 def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
-    """Final greedy evaluation, policy export, summary.json and figures."""
-    trainer, greedy = graph.trainer, graph.learner.greedy
+    """Final validation, export of the selected (``policy.pt``) and the last
+    (``policy_last.pt``) greedy policy, their test results in summary.json, and figures."""
+    trainer, evaluator, last = graph.trainer, graph.evaluator, graph.learner.greedy
     graph.recorder.save_trajectories()
     frames = trainer.collected_frames
-    if graph.evaluator.last_frames != frames or graph.evaluator.rows == 0:
-        graph.evaluator.evaluate(frames)
-    policy_path = export_policy(greedy, graph.params.max_rate, run_dir / "policy.pt")
-    policy = torch.jit.load(str(policy_path))
-    final = summarize(rollout(policy, evaluation_starts(cfg, graph.params,
-                                                        cfg.eval.final_num_starts),
-                              graph.params, graph.reward))
-    final["evaluation_episodes"] = final.pop("episodes")
+    if evaluator.last_frames != frames or evaluator.rows == 0:
+        evaluator.evaluate(frames)
+    max_rate = graph.params.max_rate
+    last_path = export_policy(last, max_rate, run_dir / "policy_last.pt")
+    if cfg.trainer.select_best:
+        best = copy.deepcopy(last)
+        best.load_state_dict(evaluator.best_state)
+        policy_path = export_policy(best, max_rate, run_dir / "policy.pt")
+    else:
+        policy_path = export_policy(last, max_rate, run_dir / "policy.pt")
+    final = _test(policy_path, cfg, graph)
     summary = {
         "algo": cfg.algo.name,
         "init": cfg.env.init,
         "seed": cfg.seed,
-        **final,
+        **final,  # policy.pt on the test starts
         "eval_starts": "fixed" if cfg.env.init == "fixed"
-        else f"{cfg.eval.final_num_starts} random (seed {cfg.eval.seed})",
+        else f"{cfg.eval.test_starts} random (seed {cfg.eval.test_seed})",
+        "validation_starts": "fixed" if cfg.env.init == "fixed"
+        else f"{cfg.eval.validation_starts} random (seed {cfg.eval.validation_seed})",
+        "policy": "best" if cfg.trainer.select_best else "last",
+        "best": evaluator.best,  # the selected evaluation: frames, wall time, validation
+        "last": _test(last_path, cfg, graph),  # policy_last.pt on the test starts
+        "first_validation_target": {"success": cfg.eval.target_success,
+                                    **evaluator.first_target},
+        "stop_reason": _stop_reason(cfg, graph),
         "episodes": graph.recorder.episodes,  # training episodes
         "frames": frames,
         "optim_steps": trainer._optim_count,
         "wall_time_s": graph.clock.elapsed(),
-        "first_success_90": graph.evaluator.first_target,
         "threads": cfg.threads,
     }
-    summary = {k: None if isinstance(v, float) and math.isnan(v) else v
-               for k, v in summary.items()}  # JSON has no NaN: "no episode reached the gate"
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (run_dir / "summary.json").write_text(json.dumps(_no_nan(summary), indent=2) + "\n")
     OmegaConf.save(cfg, run_dir / "config.yaml")
     if cfg.trainer.figures:
         write_figures(run_dir)
     return summary
+
+
+def _no_nan(value):
+    """JSON has no NaN: a NaN statistic means "no episode reached the gate" -> null."""
+    if isinstance(value, dict):
+        return {k: _no_nan(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_no_nan(v) for v in value]
+    return None if isinstance(value, float) and math.isnan(value) else value
 
 
 def write_figures(run_dir: Path) -> None:

@@ -12,11 +12,11 @@ from dataclasses import fields
 
 from omegaconf import DictConfig, OmegaConf
 
+from shiprl.algorithms import ALGORITHMS
 from shiprl.envs import RewardParams, ShipParams
 from shiprl.envs.ship_env import INITS
 from shiprl.models import FEATURES
 
-ALGOS = ("ddpg", "naf")
 
 
 class ConfigError(ValueError):
@@ -69,7 +69,8 @@ def reward_params(cfg: DictConfig | None) -> RewardParams:
 
 def validate_config(cfg: DictConfig) -> None:
     """Raise :class:`ConfigError` for the first out-of-range value of ``cfg``."""
-    _check(cfg.algo.name in ALGOS, "algo.name", cfg.algo.name, f"one of {ALGOS}")
+    algos = tuple(ALGORITHMS)
+    _check(cfg.algo.name in algos, "algo.name", cfg.algo.name, f"one of {algos}")
     _check(cfg.env.init in INITS, "env.init", cfg.env.init, f"one of {INITS}")
     ship_params(cfg)
     reward_params(cfg)
@@ -97,19 +98,17 @@ def validate_config(cfg: DictConfig) -> None:
     _check(algo.features in FEATURES, "algo.features", algo.features, f"one of {FEATURES}")
     if algo.clip_grad_norm is not None:
         _positive(cfg, "algo.clip_grad_norm")
-    lr_keys = ("actor_lr", "critic_lr") if algo.name == "ddpg" else ("lr",)
-    for key in lr_keys:
+    algorithm = ALGORITHMS[algo.name]
+    for key in algorithm.learning_rate_keys:
         _positive(cfg, f"algo.{key}")
-    hidden_keys = ("actor_hidden", "critic_hidden") if algo.name == "ddpg" else ("hidden",)
-    for key in hidden_keys:
+    for key, expected in algorithm.layer_keys.items():
         sizes = list(algo[key])
-        expected = 2 if key == "critic_hidden" else None
         ok = len(sizes) >= 1 and all(s >= 1 for s in sizes)
         ok = ok and (expected is None or len(sizes) == expected)
         _check(ok, f"algo.{key}", sizes,
-               "exactly 2 positive layer sizes" if expected else "one or more positive sizes")
-    if algo.name == "naf":
-        _positive(cfg, "algo.log_diag_clamp")
+               f"exactly {expected} positive layer sizes" if expected
+               else "one or more positive sizes")
+    algorithm.check_config(algo, _check)
     for key in ("theta", "sigma", "dt", "eps_init", "annealing_frames"):
         _positive(cfg, f"exploration.{key}", allow_zero=key in ("sigma", "eps_init"))
     _positive(cfg, "exploration.eps_end", allow_zero=True)
@@ -121,6 +120,21 @@ def validate_config(cfg: DictConfig) -> None:
                 "trajectory_stride"):
         _positive(cfg, f"trainer.{key}")
     _positive(cfg, "eval.every_frames", allow_zero=True)
-    for key in ("num_starts", "final_num_starts"):
+    for key in ("validation_starts", "test_starts"):
         _positive(cfg, f"eval.{key}")
+    _check(cfg.eval.validation_seed != cfg.eval.test_seed, "eval.validation_seed",
+           cfg.eval.validation_seed, f"a seed other than eval.test_seed = {cfg.eval.test_seed} "
+           "(validation starts must not be test starts)")
+    _check(0 < cfg.eval.target_success <= 1, "eval.target_success", cfg.eval.target_success,
+           "a number in (0, 1]")
+    stop = cfg.trainer.early_stop
+    if stop.target_success is not None:
+        _check(0 < stop.target_success <= 1, "trainer.early_stop.target_success",
+               stop.target_success, "a number in (0, 1], or null (off)")
+    if stop.patience is not None:
+        _check(stop.patience >= 1, "trainer.early_stop.patience", stop.patience,
+               "an integer >= 1, or null (off)")
+    if stop.target_success is not None or stop.patience is not None:
+        _check(cfg.eval.every_frames > 0, "eval.every_frames", cfg.eval.every_frames,
+               "> 0 when trainer.early_stop is on (it reads the periodic validation)")
     _positive(cfg, "optimizer.eps")

@@ -1,7 +1,7 @@
 # DDPG (Lillicrap et al., 2016) with the paper's sizes; TorchRL's DDPGLoss.
 defaults:
   - ddpg_schema
-name: ddpg                   # learner name (selects the trainer graph's loss and networks)
+name: ddpg                   # learner name (shiprl.algorithms.ALGORITHMS)
 gamma: 0.99                  # discount factor
 tau: 0.001                   # soft target update rate
 features: gate               # network input: "gate" (normalised state + bearing and distance to the gate) or "state"

@@ -1,7 +1,7 @@
 # NAF (Gu et al., 2016): one Q network with V, mu and L heads; shiprl's NAFLoss.
 defaults:
   - naf_schema
-name: naf                    # learner name (selects the trainer graph's loss and networks)
+name: naf                    # learner name (shiprl.algorithms.ALGORITHMS)
 gamma: 0.99                  # discount factor
 tau: 0.001                   # soft target update rate
 features: gate               # network input: "gate" (normalised state + bearing and distance to the gate) or "state"

@@ -5,4 +5,4 @@ env:
 collector:
   total_frames: 102400       # one start to master: a shorter training than from random starts
 eval:
-  every_frames: 10240        # the greedy check from the fixed start is one cheap episode
+  every_frames: 10240        # the validation from the fixed start is one cheap episode

@@ -1,0 +1,110 @@
+"""The learner interface: one small class per algorithm, in the manner of BenchMARL's
+``benchmarl/algorithms``.
+
+An :class:`Algorithm` builds everything that differs between learners: the greedy policy
+(what is evaluated, selected and exported), the policy the collector runs (with its
+exploration), the TorchRL loss module, the optimiser's parameter groups, and the schedule of
+its updates (which loss terms and target updates apply at an optimisation step). The trainer,
+the periodic validation and the export only use this interface, so adding a learner is one
+subclass registered in :mod:`shiprl.algorithms` and one YAML file in ``conf/algo/``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import ClassVar
+
+import torch
+from omegaconf import DictConfig
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.data import Bounded
+from torchrl.modules import OrnsteinUhlenbeckProcessModule
+from torchrl.objectives import LossModule
+
+from shiprl.envs.dynamics import ShipParams
+
+
+def rate_spec(params: ShipParams) -> Bounded:
+    """The action spec of one ship: the desired turning rate in [-max_rate, max_rate]."""
+    return Bounded(-params.max_rate, params.max_rate, shape=(1,), dtype=torch.float32)
+
+
+class Algorithm(ABC):
+    """One learner's networks, loss, parameter groups and exploration.
+
+    Args:
+        algo: the ``algo`` config section (``conf/algo/<name>.yaml``).
+        exploration: the ``exploration`` config section (the OU process of the learners
+            that use it).
+        params: the task's constants (rate bound, field, gate).
+    """
+
+    #: the ``algo.name`` this class answers to
+    name: ClassVar[str]
+    #: config keys of ``algo`` holding learning rates (each must be > 0)
+    learning_rate_keys: ClassVar[tuple[str, ...]]
+    #: config keys of ``algo`` holding hidden layer sizes -> exact number of layers (None: any)
+    layer_keys: ClassVar[dict[str, int | None]]
+
+    def __init__(self, algo: DictConfig, exploration: DictConfig, params: ShipParams):
+        self.cfg, self.exploration_cfg, self.params = algo, exploration, params
+        # One ship's action spec: the losses' bounds and the exploration's projection; it
+        # broadcasts over any batch of ships.
+        self.action_spec = rate_spec(params)
+        self.greedy, self.policy = self._make_policies()
+        self.loss = self._make_loss()
+        self.loss.make_value_estimator(gamma=algo.gamma)
+        self.exploration = self._make_exploration()
+        self.collector_policy = (self.policy if self.exploration is None
+                                 else TensorDictSequential(self.policy, self.exploration))
+
+    # ------------------------------------------------------------------ what a learner defines
+    @abstractmethod
+    def _make_policies(self) -> tuple[nn.Module, TensorDictModule]:
+        """(greedy state -> rate module, the collector's policy reading "observation" and
+        writing "action"); both share their parameters with the loss."""
+
+    @abstractmethod
+    def _make_loss(self) -> LossModule:
+        """The TorchRL loss module."""
+
+    @abstractmethod
+    def param_groups(self) -> list[dict]:
+        """Optimiser parameter groups with their learning rates; together they hold every
+        trainable parameter of the loss."""
+
+    def _make_exploration(self) -> nn.Module | None:
+        """The module appended to the collector's policy (None: the policy explores by
+        itself). Default: the paper's Ornstein-Uhlenbeck process on the normalised action,
+        so its sigma is scaled by max_rate to act on rad/s; annealed by ``step(frames)``."""
+        ex = self.exploration_cfg
+        return OrnsteinUhlenbeckProcessModule(
+            spec=self.action_spec,
+            eps_init=ex.eps_init,
+            eps_end=ex.eps_end,
+            annealing_num_steps=ex.annealing_frames,
+            theta=ex.theta,
+            sigma=ex.sigma * self.params.max_rate,
+            dt=ex.dt,
+        )
+
+    # ------------------------------------------------------------------ the update schedule
+    def applied_losses(self, optim_step: int) -> tuple[str, ...] | None:
+        """Loss terms back-propagated at optimisation step ``optim_step`` (counted from 1);
+        None: every ``loss*`` entry. The others are still computed and logged."""
+        return None
+
+    def updates_targets(self, optim_step: int) -> bool:
+        """Whether the soft target update follows optimisation step ``optim_step``."""
+        return True
+
+    def compute_losses(self, batch: TensorDictBase) -> TensorDictBase:
+        return self.loss(batch)
+
+    @classmethod
+    def check_config(cls, algo: DictConfig, check) -> None:
+        """Range checks of this learner's own keys, beyond the learning rates and layers;
+        ``check(ok, key, value, allowed)`` raises the config error. Default: none."""
+        return None

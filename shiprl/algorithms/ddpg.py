@@ -1,0 +1,42 @@
+"""DDPG (Lillicrap et al., 2016) with the paper's sizes, on TorchRL's ``DDPGLoss``."""
+
+from __future__ import annotations
+
+from tensordict.nn import TensorDictModule
+from torchrl.modules import ValueOperator
+from torchrl.objectives import DDPGLoss
+
+from shiprl.algorithms.base import Algorithm
+from shiprl.models import DDPGActor, DDPGCritic
+
+
+class DDPG(Algorithm):
+    """Actor 2 x 200 (tanh), critic 400 then 300 with the action at the second layer; one
+    Adam with an actor (1e-4) and a critic (1e-3) group; OU exploration."""
+
+    name = "ddpg"
+    learning_rate_keys = ("actor_lr", "critic_lr")
+    layer_keys = {"actor_hidden": None, "critic_hidden": 2}
+
+    def _make_policies(self):
+        algo = self.cfg
+        actor = DDPGActor(self.params, tuple(algo.actor_hidden), algo.features,
+                          algo.actor_final_init)
+        return actor, TensorDictModule(actor, in_keys=["observation"], out_keys=["action"])
+
+    def _critic(self) -> ValueOperator:
+        algo = self.cfg
+        critic = DDPGCritic(self.params, tuple(algo.critic_hidden), algo.features,
+                            algo.critic_final_init)
+        return ValueOperator(critic, in_keys=["observation", "action"])
+
+    def _make_loss(self):
+        return DDPGLoss(self.policy, self._critic(), delay_actor=True, delay_value=True)
+
+    def param_groups(self):
+        return [
+            {"params": list(self.loss.actor_network_params.values(True, True)),
+             "lr": self.cfg.actor_lr},
+            {"params": list(self.loss.value_network_params.values(True, True)),
+             "lr": self.cfg.critic_lr},
+        ]

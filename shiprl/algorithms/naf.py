@@ -1,0 +1,38 @@
+"""NAF (Gu et al., 2016) on shiprl's own ``NAFLoss``: one Q network with V, mu and L heads."""
+
+from __future__ import annotations
+
+from tensordict.nn import TensorDictModule
+
+from shiprl.algorithms.base import Algorithm
+from shiprl.models import NAFNetwork, NAFPolicy, NAFQValue
+from shiprl.objectives import NAFLoss
+
+
+class NAF(Algorithm):
+    """Two hidden layers of 200 shared by the heads; one Adam at 1e-3; OU exploration."""
+
+    name = "naf"
+    learning_rate_keys = ("lr",)
+    layer_keys = {"hidden": None}
+
+    def _make_policies(self):
+        algo = self.cfg
+        self.net = NAFNetwork(self.params, tuple(algo.hidden), algo.features, algo.final_init,
+                              algo.log_diag_clamp)
+        greedy = NAFPolicy(self.net)
+        return greedy, TensorDictModule(greedy, in_keys=["observation"], out_keys=["action"])
+
+    def _make_loss(self):
+        q_net = TensorDictModule(NAFQValue(self.net), in_keys=["observation", "action"],
+                                 out_keys=["state_action_value", "state_value", "loc"])
+        return NAFLoss(q_net)
+
+    def param_groups(self):
+        return [{"params": list(self.loss.q_network_params.values(True, True)),
+                 "lr": self.cfg.lr}]
+
+    @classmethod
+    def check_config(cls, algo, check):
+        value = algo.log_diag_clamp
+        check(value > 0, "algo.log_diag_clamp", value, "a finite number > 0")

@@ -1,0 +1,71 @@
+"""SAC (Haarnoja et al., 2018) on TorchRL's ``SACLoss``: a tanh-Gaussian actor, twin
+critics and an automatically tuned entropy temperature, with the paper's network sizes."""
+
+from __future__ import annotations
+
+from tensordict.nn import TensorDictModule
+from torchrl.modules import ProbabilisticActor, TanhNormal
+from torchrl.objectives import SACLoss
+
+from shiprl.algorithms.ddpg import DDPG
+from shiprl.algorithms.td3 import LOSS_FUNCTIONS
+from shiprl.models import GaussianActor, GaussianActorMean
+
+
+class SAC(DDPG):
+    """Actor 2 x 200 giving a Gaussian's location and scale, squashed by tanh to the rate
+    bound; the collector samples from it (no added noise) and the exported policy is its
+    deterministic mean ``max_rate * tanh(loc)``. Critics as DDPG's."""
+
+    name = "sac"
+    learning_rate_keys = ("actor_lr", "critic_lr", "alpha_lr")
+
+    def _make_policies(self):
+        algo = self.cfg
+        actor = GaussianActor(self.params, tuple(algo.actor_hidden), algo.features,
+                              algo.actor_final_init)
+        policy = ProbabilisticActor(
+            TensorDictModule(actor, in_keys=["observation"], out_keys=["loc", "scale"]),
+            in_keys=["loc", "scale"],
+            spec=self.action_spec,
+            distribution_class=TanhNormal,
+            distribution_kwargs={"low": -self.params.max_rate, "high": self.params.max_rate},
+            return_log_prob=False,
+        )
+        return GaussianActorMean(actor), policy
+
+    def _make_loss(self):
+        algo = self.cfg
+        return SACLoss(
+            self.policy,
+            self._critic(),
+            num_qvalue_nets=2,
+            loss_function=algo.loss_function,
+            alpha_init=algo.alpha_init,
+            fixed_alpha=not algo.learn_alpha,
+            target_entropy=algo.target_entropy,
+            action_spec=self.action_spec,
+        )
+
+    def _make_exploration(self):
+        return None  # the stochastic actor explores
+
+    def param_groups(self):
+        groups = [
+            {"params": list(self.loss.actor_network_params.values(True, True)),
+             "lr": self.cfg.actor_lr},
+            {"params": list(self.loss.qvalue_network_params.values(True, True)),
+             "lr": self.cfg.critic_lr},
+        ]
+        if self.loss.log_alpha.requires_grad:
+            groups.append({"params": [self.loss.log_alpha], "lr": self.cfg.alpha_lr})
+        return groups
+
+    @classmethod
+    def check_config(cls, algo, check):
+        check(algo.alpha_init > 0, "algo.alpha_init", algo.alpha_init, "a number > 0")
+        check(algo.loss_function in LOSS_FUNCTIONS, "algo.loss_function", algo.loss_function,
+              f"one of {LOSS_FUNCTIONS}")
+        target = algo.target_entropy
+        check(target == "auto" or isinstance(target, int | float), "algo.target_entropy",
+              target, '"auto" (minus the action dimension) or a number')
