@@ -2,13 +2,15 @@
 
 Reads the ``summary.json`` of every job of a Hydra multirun folder
 (``outputs/multirun/<date>/<time>/<n>/``), groups the jobs by algorithm x init, and writes one
-Markdown table (printed, and saved as ``<folder>/report.md``) with, per group: the success rate
-and its 95% interval, the steps to the gate, the training episodes and frames until the periodic
-greedy evaluation first reached 90% success, the wall time and the seeds; beside the pursuit and
-random baselines evaluated on seeded start states of the same task, and the paper's claims.
+Markdown table (printed, and saved as ``<folder>/report.md``) with, per group: the test success
+of the exported (selected) policy with its 95% interval and its range over seeds, the last
+policy's success, the steps to the gate, the wall time and frames until the periodic validation
+first reached the target success (97% by default), the wall time and the seeds; beside the
+pursuit and random baselines evaluated on the test starts of the same task, and the paper's
+claims.
 
-Across seeds the numbers are means (episodes and frames to 90%: medians over the seeds that got
-there); the success interval is described in :func:`success_interval`.
+Across seeds the numbers are means (time and frames to the target: medians over the seeds
+that got there); the success interval is described in :func:`success_interval`.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy import stats
 
 from shiprl.evaluate import (
     baseline_controllers,
@@ -33,19 +36,21 @@ from shiprl.validation import reward_params, ship_params
 
 REQUIRED_KEYS = (
     "algo", "init", "seed", "success_rate", "success_ci95", "mean_steps_to_gate",
-    "p95_steps_to_gate", "first_success_90", "wall_time_s",
+    "p95_steps_to_gate", "first_validation_target", "wall_time_s",
 )
 PAPER_CLAIMS = {
     ("ddpg", "fixed"): "late training trajectories reach the gate within 100 episodes",
     ("naf", "fixed"): "late training trajectories reach the gate within 100 episodes",
     ("ddpg", "random"): "a good controller after about 200 episodes",
+    ("td3", "fixed"): "not in the paper",
+    ("sac", "fixed"): "not in the paper",
+    ("td3", "random"): "not in the paper",
+    ("sac", "random"): "not in the paper",
     ("naf", "random"): "a good controller after about 100 episodes",
     ("random", "fixed"): "earns less return than both learners",
     ("random", "random"): "earns less return than both learners",
 }
 DEFAULT_NUM_STARTS, DEFAULT_START_SEED = 1000, 12345
-# Two-sided 95% Student-t quantiles for 1 to 10 degrees of freedom.
-_T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228)
 
 
 @dataclass
@@ -66,30 +71,23 @@ class Row:
 
     controller: str
     init: str
-    success: float
+    success: str
     ci: tuple[float, float]
     steps_mean: float
     steps_p95: float
     mean_return: float = float("nan")
-    episodes_90: str = "-"
-    frames_90: str = "-"
+    spread: str = "-"
+    last: str = "-"
+    time_to_target: str = "-"
+    frames_to_target: str = "-"
     wall_time_s: float = float("nan")
     seeds: list = field(default_factory=list)
     claim: str = ""
 
 
-def t_quantile95(df: int) -> float:
-    """Two-sided 95% Student-t quantile (table up to 10 dof, Cornish-Fisher expansion above)."""
-    if df < 1:
-        return float("nan")
-    if df <= len(_T95):
-        return _T95[df - 1]
-    z = 1.959964
-    return z + (z**3 + z) / (4 * df) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
-
-
 def mean_ci95(values) -> tuple[float, float, float]:
-    """Mean and Student-t 95% interval of the mean; the interval is NaN for fewer than 2."""
+    """Mean and Student-t 95% interval of the mean (scipy.stats.t); the interval is NaN for
+    fewer than 2 values."""
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     if len(v) == 0:
@@ -97,8 +95,11 @@ def mean_ci95(values) -> tuple[float, float, float]:
     mean = float(v.mean())
     if len(v) < 2:
         return mean, float("nan"), float("nan")
-    half = t_quantile95(len(v) - 1) * float(v.std(ddof=1)) / math.sqrt(len(v))
-    return mean, mean - half, mean + half
+    sem = float(v.std(ddof=1)) / math.sqrt(len(v))
+    if sem == 0:
+        return mean, mean, mean
+    low, high = stats.t.interval(0.95, len(v) - 1, loc=mean, scale=sem)
+    return mean, float(low), float(high)
 
 
 # ----------------------------------------------------------------------------- reading
@@ -151,14 +152,19 @@ def unfinished_jobs(folder: str | Path) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- aggregation
-def _first_90(jobs: list[Job], key: str) -> str:
-    reached = [j.summary["first_success_90"].get(key) for j in jobs
-               if isinstance(j.summary["first_success_90"], dict)]
-    values = [int(v) for v in reached if v is not None]
+def _first_target(jobs: list[Job], key: str, fmt) -> str:
+    """Median over the seeds whose validation reached the target, and how many did."""
+    reached = [j.summary["first_validation_target"].get(key) for j in jobs
+               if isinstance(j.summary["first_validation_target"], dict)]
+    values = [float(v) for v in reached if v is not None]
     count = f"{len(values)}/{len(jobs)} seeds"
     if not values:
         return f"not reached ({count})"
-    return f"{_int(float(np.median(values)))} ({count})"
+    return f"{fmt(float(np.median(values)))} ({count})"
+
+
+def _range(rates: list[float]) -> str:
+    return f"{min(rates):.3f}-{max(rates):.3f}" if len(rates) > 1 else f"{rates[0]:.3f}"
 
 
 def learned_rows(jobs: list[Job]) -> list[Row]:
@@ -168,17 +174,22 @@ def learned_rows(jobs: list[Job]) -> list[Row]:
         groups.setdefault(job.key, []).append(job)
     rows = []
     for (algo, init), group in sorted(groups.items(), key=lambda item: item[0][::-1]):
-        mean, low, high = success_interval(group)
+        success, ci = success_interval(group)
+        rates = [float(j.summary["success_rate"]) for j in group]
+        last = [j.summary["last"]["success_rate"] for j in group
+                if isinstance(j.summary.get("last"), dict)]
         rows.append(Row(
             controller=algo,
             init=init,
-            success=mean,
-            ci=(max(0.0, float(low)), min(1.0, float(high))),
+            success=success,
+            ci=ci,
+            spread=_range(rates),
+            last=_range(last) if last else "-",
             steps_mean=_nanmean([j.summary["mean_steps_to_gate"] for j in group]),
             steps_p95=_nanmean([j.summary["p95_steps_to_gate"] for j in group]),
             mean_return=_nanmean([j.summary.get("mean_return") for j in group]),
-            episodes_90=_first_90(group, "episode"),
-            frames_90=_first_90(group, "frames"),
+            time_to_target=_first_target(group, "wall_time_s", lambda v: f"{v:.0f}"),
+            frames_to_target=_first_target(group, "frames", _int),
             wall_time_s=_nanmean([j.summary["wall_time_s"] for j in group]),
             seeds=sorted(j.summary["seed"] for j in group),
             claim=PAPER_CLAIMS.get((algo, init), ""),
@@ -186,25 +197,25 @@ def learned_rows(jobs: list[Job]) -> list[Row]:
     return rows
 
 
-def success_interval(group: list[Job]) -> tuple[float, float, float]:
-    """Mean success rate over the seeds and its 95% interval.
+def success_interval(group: list[Job]) -> tuple[str, tuple[float, float]]:
+    """The success cell of a learner over its seeds, and its 95% interval.
 
-    One seed: its own Wilson interval. Several: the Student-t interval of the mean over seeds,
-    widened to the Wilson interval of all their evaluation episodes pooled when the summaries
-    say how many there were (``evaluation_episodes``), so that seeds which agree by chance (all
-    0% or all 100%) do not claim an interval of zero width.
+    - Fixed start (one deterministic test episode per seed): "k/n seeds" passed, with the
+      Wilson interval of that proportion over seeds.
+    - Random starts, several seeds: the mean of the per-seed test success rates, with the
+      Student-t interval of that mean over seeds (the seed-to-seed spread).
+    - Random starts, one seed: its rate, with the Wilson interval over its test episodes.
     """
     rates = [float(j.summary["success_rate"]) for j in group]
+    if group[0].key[1] == "fixed":
+        passed = sum(r == 1.0 for r in rates)
+        return f"{passed}/{len(rates)} seeds", wilson_interval(passed, len(rates))
     if len(group) == 1:
-        low, high = group[0].summary["success_ci95"]
-        return rates[0], float(low), float(high)
+        n = int(group[0].summary.get("evaluation_episodes") or 0)
+        ci = wilson_interval(round(rates[0] * n), n) if n else (float("nan"),) * 2
+        return f"{rates[0]:.3f}", ci
     mean, low, high = mean_ci95(rates)
-    counts = [j.summary.get("evaluation_episodes") for j in group]
-    if all(isinstance(n, int) and n > 0 for n in counts):
-        passed = sum(round(r * n) for r, n in zip(rates, counts, strict=True))
-        pooled_low, pooled_high = wilson_interval(passed, sum(counts))
-        low, high = min(low, pooled_low), max(high, pooled_high)
-    return mean, low, high
+    return f"{mean:.3f}", (max(0.0, low), min(1.0, high))
 
 
 def baseline_rows(
@@ -212,27 +223,28 @@ def baseline_rows(
 ) -> tuple[list[Row], dict[str, str]]:
     """The pursuit and random baselines per init of the sweep, on the task of its first job.
 
-    The start states are those of the runs' final evaluation (``eval.final_num_starts`` random
-    starts drawn with ``eval.seed`` in the job's config, 1000 and 12345 where absent) unless
+    The start states are those of the runs' test (``eval.test_starts`` random starts drawn
+    with ``eval.test_seed`` in the job's config, 1000 and 12345 where absent) unless
     ``num_starts`` / ``start_seed`` are given. Returns the rows and, per init, which starts.
     """
     rows, used = [], {}
     for init in sorted({job.key[1] for job in jobs}):
         cfg = load_run_config(next(j for j in jobs if j.key[1] == init).path)
         params, reward = ship_params(cfg), reward_params(cfg)
-        count = int(num_starts or _select(cfg, "eval.final_num_starts", DEFAULT_NUM_STARTS))
+        count = int(num_starts or _select(cfg, "eval.test_starts", DEFAULT_NUM_STARTS))
         seed = int(start_seed if start_seed is not None
-                   else _select(cfg, "eval.seed", DEFAULT_START_SEED))
+                   else _select(cfg, "eval.test_seed", DEFAULT_START_SEED))
         starts = make_starts(init, count, seed, params)
         summaries = evaluate_controllers(baseline_controllers(params, reward), init, starts, count)
         used[init] = ("the fixed start (the random controller: " + f"{count} episodes)"
                       if init == "fixed" else f"{count} random starts drawn with seed {seed}")
         for name, s in summaries.items():
+            n = s["episodes"]
             rows.append(Row(
                 controller=f"{name} baseline",
                 init=init,
-                success=s["success_rate"],
-                ci=tuple(s["success_ci95"]),
+                success=f"{s['success_rate']:.3f}",
+                ci=wilson_interval(round(s["success_rate"] * n), n),
                 steps_mean=s["mean_steps_to_gate"],
                 steps_p95=s["p95_steps_to_gate"],
                 mean_return=s["mean_return"],
@@ -258,8 +270,9 @@ def _int(value: float) -> str:
 
 # ----------------------------------------------------------------------------- table
 COLUMNS = (
-    "controller", "init", "success rate [95% CI]", "steps to gate: mean (p95)", "mean return",
-    "episodes to 90%", "frames to 90%", "wall time (s)", "seeds", "paper",
+    "controller", "init", "success [95% CI]", "per seed", "last policy",
+    "steps to gate: mean (p95)", "mean return", "time to 97% (s)", "frames to 97%",
+    "wall time (s)", "seeds", "paper",
 )
 
 
@@ -270,11 +283,13 @@ def markdown_table(rows: list[Row]) -> str:
         cells = (
             r.controller,
             r.init,
-            f"{r.success:.3f} [{r.ci[0]:.3f}, {r.ci[1]:.3f}]",
+            f"{r.success} [{r.ci[0]:.3f}, {r.ci[1]:.3f}]",
+            r.spread,
+            r.last,
             f"{_int(r.steps_mean)} ({_int(r.steps_p95)})",
             "-" if not math.isfinite(r.mean_return) else f"{r.mean_return:.1f}",
-            r.episodes_90,
-            r.frames_90,
+            r.time_to_target,
+            r.frames_to_target,
             "-" if not math.isfinite(r.wall_time_s) else f"{r.wall_time_s:.0f}",
             ", ".join(str(s) for s in r.seeds) or "-",
             r.claim or "-",
@@ -291,12 +306,15 @@ def build_report(
     jobs = load_jobs(folder)
     rows = learned_rows(jobs)
     note = (
-        "Learned rows: numbers from each job's summary.json, averaged over seeds (episodes and "
-        "frames to 90%: median over the seeds whose periodic greedy evaluation reached 90% "
-        "success). Interval: Wilson 95% for one seed; for several, Student-t 95% of the mean "
-        "over seeds, widened to the Wilson interval of their pooled evaluation episodes. "
-        "Steps are environment steps of 0.2 s; mean return is that of the greedy "
-        "evaluation episodes under the run's reward."
+        "Learned rows: numbers from each job's summary.json, averaged over seeds; success is "
+        "that of the exported policy.pt (the best on the validation starts) on the test "
+        "starts, 'last policy' that of policy_last.pt (range over seeds). Time and frames to "
+        "97%: median over the seeds whose periodic validation reached 97% success, wall "
+        "time of the run at that validation. Interval: random starts, Student-t 95% of the "
+        "mean of the per-seed success rates (one seed: Wilson 95% over its test episodes); "
+        "fixed start, seeds whose policy passed, with the Wilson 95% interval over seeds. "
+        "Steps are environment steps of 0.2 s; mean return is that of the greedy test "
+        "episodes under the run's reward."
     )
     if baselines:
         extra, used = baseline_rows(jobs, num_starts, start_seed)
@@ -316,9 +334,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("folder", help="a multirun folder: outputs/multirun/<date>/<time>")
     parser.add_argument("--num-starts", type=int, default=None,
                         help="random start states for the baseline rows (default: the runs' "
-                        f"eval.final_num_starts, else {DEFAULT_NUM_STARTS})")
+                        f"eval.test_starts, else {DEFAULT_NUM_STARTS})")
     parser.add_argument("--start-seed", type=int, default=None,
-                        help="seed of those start states (default: the runs' eval.seed, else "
+                        help="seed of those start states (default: the runs' eval.test_seed, else "
                         f"{DEFAULT_START_SEED})")
     parser.add_argument("--no-baselines", action="store_true", help="leave out the baselines")
     args = parser.parse_args(argv)

@@ -18,7 +18,6 @@ from shiprl.envs.ship_env import INITS
 from shiprl.models import FEATURES
 
 
-
 class ConfigError(ValueError):
     """A configuration value is out of its allowed range."""
 

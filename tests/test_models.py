@@ -8,7 +8,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from shiprl.configs import DDPGConfig, NAFConfig, ShipRLConfig
+from shiprl.configs import DDPGConfig, NAFConfig, SACConfig, ShipRLConfig, TD3Config
 from shiprl.envs import ShipParams
 from shiprl.export import export_policy
 from shiprl.models import DDPGActor, DDPGCritic, NAFNetwork, NAFPolicy, StateFeatures
@@ -83,17 +83,20 @@ def test_exported_policy_follows_the_contract(tmp_path, policy):
     assert not (tmp_path / "policy.pt.tmp").exists()
 
 
-@pytest.mark.parametrize("algo", [DDPGConfig, NAFConfig])
-def test_optimiser_groups_hold_every_trainable_parameter_with_its_learning_rate(algo):
+@pytest.mark.parametrize(("algo", "lrs"), [
+    (DDPGConfig, [1e-4, 1e-3]), (NAFConfig, [1e-3]), (TD3Config, [1e-3, 1e-3]),
+    (SACConfig, [3e-4, 3e-4, 3e-4]),
+])
+def test_optimiser_groups_hold_every_trainable_parameter_with_its_learning_rate(algo, lrs):
     cfg = OmegaConf.merge(OmegaConf.structured(ShipRLConfig), {"algo": OmegaConf.structured(algo)})
     learner = make_learner(cfg, PARAMS)
-    grouped = {id(p) for g in learner.param_groups for p in g["params"]}
+    groups = learner.param_groups()
+    grouped = [id(p) for g in groups for p in g["params"]]
     trainable = {id(p) for p in learner.loss.parameters() if p.requires_grad}
-    assert grouped == trainable
-    lrs = [g["lr"] for g in learner.param_groups]
-    assert lrs == ([1e-4, 1e-3] if algo is DDPGConfig else [1e-3])
+    assert len(grouped) == len(set(grouped)) and set(grouped) == trainable
+    assert [g["lr"] for g in groups] == lrs
     # One optimiser step on the loss changes the greedy policy the collector and export use.
-    optimizer = torch.optim.Adam(learner.param_groups)
+    optimizer = torch.optim.Adam(groups)
     from tests.test_naf import batch
 
     before = learner.greedy(states(16)).detach().clone()

@@ -147,9 +147,10 @@ def test_non_finite_loss_is_a_clear_error_naming_the_step():
         out["loss_value"] = out["loss_value"] * float("nan")
         return out
 
-    trainer = SimpleNamespace(compute_loss=nan_loss, optimizer=optimizer, clip_grad_norm=True,
-                              clip_norm=1.0, _optim_count=42, collected_frames=4096)
+    algorithm = SimpleNamespace(compute_losses=nan_loss, applied_losses=lambda step: None)
+    trainer = SimpleNamespace(optimizer=optimizer, clip_grad_norm=True, clip_norm=1.0,
+                              _optim_count=42, collected_frames=4096)
     with pytest.raises(NonFiniteLossError, match="optimisation step 42"):
-        GuardedOptimizationStepper().step(trainer, batch(8))
+        GuardedOptimizationStepper(algorithm).step(trainer, batch(8))
     for p, b in zip(loss.q_network_params.values(True, True), before, strict=True):
         torch.testing.assert_close(p.detach(), b)  # nothing was applied

@@ -31,7 +31,9 @@ TINY = [
     "trainer.updates_per_frame=0.25",
 ]
 RUN_FILES = [".hydra/config.yaml", "config.yaml", "episodes.csv", "evaluations.csv",
-             "train_trajectories.npz", "policy.pt", "summary.json", "checkpoints"]
+             "train_trajectories.npz", "policy.pt", "policy_last.pt", "summary.json",
+             "checkpoints"]
+ALGOS = ["ddpg", "naf", "sac", "td3"]
 
 
 def shiprl(*args: str, cwd: Path, module: str = "shiprl") -> subprocess.CompletedProcess:
@@ -53,7 +55,7 @@ def read_rows(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-@pytest.mark.parametrize("algo", ["ddpg", "naf"])
+@pytest.mark.parametrize("algo", ALGOS)
 @pytest.mark.parametrize("init", ["fixed", "random"])
 def test_tiny_run_leaves_a_complete_run_folder(tmp_path, algo, init):
     run_dir = train(tmp_path, f"{algo}_{init}", f"algo={algo}", f"init={init}",
@@ -73,11 +75,14 @@ def test_tiny_run_leaves_a_complete_run_folder(tmp_path, algo, init):
         assert 1 <= int(r["length"]) <= 100
     evals = read_rows(run_dir / "evaluations.csv")
     assert [int(r["frames"]) for r in evals] == [256, 512]
-    # The exported policy follows the contract with nothing but torch.
-    policy = torch.jit.load(str(run_dir / "policy.pt"))
-    action = policy(torch.tensor([[50.0, 50.0, 1.5708, 0.0], [500.0, 500.0, 0.0, 0.1]]))
-    assert action.shape == (2, 1) and action.dtype == torch.float32
-    assert bool((action.abs() <= torch.pi / 12 + 1e-6).all())
+    assert summary["stop_reason"] == "collector.total_frames=512 reached"
+    assert summary["last"]["evaluation_episodes"] == summary["evaluation_episodes"]
+    # Both exported policies follow the contract with nothing but torch.
+    for name in ("policy.pt", "policy_last.pt"):
+        policy = torch.jit.load(str(run_dir / name))
+        action = policy(torch.tensor([[50.0, 50.0, 1.5708, 0.0], [500.0, 500.0, 0.0, 0.1]]))
+        assert action.shape == (2, 1) and action.dtype == torch.float32
+        assert bool((action.abs() <= torch.pi / 12 + 1e-6).all())
     assert (run_dir / "logs").is_dir()
     if (algo, init) == ("ddpg", "random"):
         assert list(run_dir.glob("*.png")), "the run's figures were not written"
@@ -157,7 +162,7 @@ def test_bad_overrides_fail_fast_and_leave_no_run(tmp_path, override, message):
 
 def test_help_lists_groups_and_cfg_job_prints_the_config(tmp_path):
     help_text = shiprl("--help", cwd=tmp_path).stdout
-    assert "algo: ddpg, naf " in help_text and "init: fixed, random " in help_text
+    assert "algo: ddpg, naf, sac, td3 " in help_text and "init: fixed, random " in help_text
     for group in ("algo", "init"):  # the help lists exactly the shipped options
         options = sorted(p.stem for p in (ROOT / "conf" / group).glob("*.yaml"))
         assert f"{group}: {', '.join(options)} " in help_text
@@ -211,3 +216,110 @@ def test_warm_up_frames_go_into_the_replay_buffer(tmp_path):
     buffer = graph.trainer._modules["replay_buffer"].replay_buffer
     assert len(buffer) == 384  # all three batches, the two warm-up batches included
     assert graph.trainer._optim_count == 2 * 64  # updates start once 256 frames are in
+
+
+# ----------------------------------------------------------------------------- model selection
+SELECTION = ["env.params.max_steps=400", "eval.validation_starts=64", "eval.test_starts=64",
+             "collector.total_frames=1024"]
+
+
+def validation_results(run_dir: Path, policy_file: str) -> tuple[float, float]:
+    """(success rate, mean steps to the gate) of an exported policy on the run's validation
+    starts, recomputed here from the run's config."""
+    from omegaconf import OmegaConf
+
+    from shiprl.envs import sample_starts
+    from shiprl.rollout import rollout, summarize
+    from shiprl.validation import reward_params, ship_params
+
+    cfg = OmegaConf.load(run_dir / "config.yaml")
+    params = ship_params(cfg)
+    starts = sample_starts(cfg.eval.validation_starts, "random", params,
+                           torch.Generator().manual_seed(cfg.eval.validation_seed))
+    policy = torch.jit.load(str(run_dir / policy_file))
+    result = summarize(rollout(policy, starts, params, reward_params(cfg)))
+    return result["success_rate"], result["mean_steps_to_gate"]
+
+
+def best_row(rows: list[dict]) -> dict:
+    """The best evaluation: highest success, then fewest mean steps (none counts as worst),
+    then the earliest."""
+    def key(item):
+        i, r = item
+        steps = float(r["mean_steps_to_gate"])
+        return (-float(r["success_rate"]), steps if steps == steps else float("inf"), i)
+
+    return min(enumerate(rows), key=key)[1]
+
+
+def assert_same_result(actual: tuple[float, float], row: dict) -> None:
+    assert actual[0] == pytest.approx(float(row["success_rate"]))
+    steps = float(row["mean_steps_to_gate"])
+    assert (actual[1] != actual[1] and steps != steps) or actual[1] == pytest.approx(steps)
+
+
+def test_policy_pt_is_the_best_validated_policy_and_policy_last_the_last(tmp_path):
+    run_dir = train(tmp_path, "run", "algo=naf", *SELECTION)
+    rows = read_rows(run_dir / "evaluations.csv")
+    assert [int(r["frames"]) for r in rows] == [256, 512, 768, 1024]
+    best = best_row(rows)
+    assert_same_result(validation_results(run_dir, "policy.pt"), best)
+    assert_same_result(validation_results(run_dir, "policy_last.pt"), rows[-1])
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["policy"] == "best"
+    assert summary["best"]["frames"] == int(best["frames"])
+    assert summary["best"]["wall_time_s"] == pytest.approx(float(best["wall_time_s"]))
+    assert summary["validation_starts"] == "64 random (seed 2024)"
+    assert summary["eval_starts"] == "64 random (seed 12345)"
+
+
+def test_validation_and_test_starts_are_disjoint():
+    from shiprl.configs import compose_config
+    from shiprl.trainer import evaluation_starts
+    from shiprl.validation import ship_params
+
+    cfg = compose_config([])
+    params = ship_params(cfg)
+    validation = evaluation_starts(cfg, params, "validation")
+    test = evaluation_starts(cfg, params, "test")
+    assert validation.shape == (500, 4) and test.shape == (1000, 4)
+    assert not bool((validation[:, None, :] == test[None, :, :]).all(-1).any())
+
+
+def test_select_best_false_exports_the_last_policy(tmp_path):
+    run_dir = train(tmp_path, "run", "algo=naf", *SELECTION, "trainer.select_best=false")
+    states = torch.rand(256, 4) * torch.tensor([1000.0, 1000.0, 6.28, 0.5]) - torch.tensor(
+        [0.0, 0.0, 3.14, 0.25])
+    policy = torch.jit.load(str(run_dir / "policy.pt"))
+    last = torch.jit.load(str(run_dir / "policy_last.pt"))
+    torch.testing.assert_close(policy(states), last(states))
+    assert json.loads((run_dir / "summary.json").read_text())["policy"] == "last"
+
+
+def test_a_resumed_run_keeps_the_best_policy_found_before_the_resume(tmp_path):
+    run_dir = train(tmp_path, "run", "algo=naf", *SELECTION, "collector.total_frames=512")
+    result = shiprl(str(run_dir), "collector.total_frames=1024", cwd=tmp_path,
+                    module="shiprl.resume")
+    assert result.returncode == 0, result.stderr[-3000:]
+    rows = read_rows(run_dir / "evaluations.csv")
+    assert [int(r["frames"]) for r in rows] == [256, 512, 768, 1024]
+    best = best_row(rows)
+    assert_same_result(validation_results(run_dir, "policy.pt"), best)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["best"]["frames"] == int(best["frames"])
+
+
+def test_early_stopping_on_patience_stops_and_stays_stopped_on_resume(tmp_path):
+    # Untrained policies all fail in 100 steps: no evaluation beats the first, so patience 2
+    # stops training at the third evaluation.
+    run_dir = train(tmp_path, "run", "collector.total_frames=4096",
+                    "trainer.early_stop.patience=2")
+    summary = json.loads((run_dir / "summary.json").read_text())
+    rows = read_rows(run_dir / "evaluations.csv")
+    assert all(float(r["success_rate"]) == 0.0 for r in rows)
+    assert [int(r["frames"]) for r in rows] == [256, 512, 768]
+    assert summary["frames"] == 768
+    assert summary["stop_reason"] == "no better validation success for 2 evaluations at 768 frames"
+    result = shiprl(str(run_dir), cwd=tmp_path, module="shiprl.resume")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert json.loads((run_dir / "summary.json").read_text())["frames"] == 768

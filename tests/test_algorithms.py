@@ -1,0 +1,138 @@
+"""The learner registry: every algorithm builds a greedy policy that follows the export
+contract, a loss whose targets mask terminal states but bootstrap truncated ones, and its own
+update schedule (TD3's delayed actor and targets); SAC exports its deterministic action."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from tensordict.nn import TensorDictSequential
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import AdditiveGaussianModule, OrnsteinUhlenbeckProcessModule
+
+from shiprl.algorithms import ALGORITHMS, Algorithm
+from shiprl.configs import DDPGConfig, NAFConfig, SACConfig, ShipRLConfig, TD3Config
+from shiprl.envs import ShipParams
+from shiprl.export import export_policy
+from shiprl.hooks import GuardedOptimizationStepper
+from shiprl.trainer import make_learner
+from tests.test_naf import batch, random_states
+
+PARAMS = ShipParams()
+CONFIGS = {"ddpg": DDPGConfig, "naf": NAFConfig, "td3": TD3Config, "sac": SACConfig}
+CRITIC_LOSS = {"ddpg": "loss_value", "naf": "loss_value", "td3": "loss_qvalue",
+               "sac": "loss_qvalue"}
+
+
+def learner(name: str, seed: int = 0) -> Algorithm:
+    torch.manual_seed(seed)
+    cfg = OmegaConf.merge(OmegaConf.structured(ShipRLConfig),
+                          {"algo": OmegaConf.structured(CONFIGS[name])})
+    return make_learner(cfg, PARAMS)
+
+
+def test_the_registry_holds_the_four_learners_each_with_a_config():
+    assert sorted(ALGORITHMS) == ["ddpg", "naf", "sac", "td3"]
+    for name, cls in ALGORITHMS.items():
+        assert cls.name == name and OmegaConf.structured(CONFIGS[name]).name == name
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_greedy_policy_follows_the_export_contract(tmp_path, name):
+    algo = learner(name)
+    path = export_policy(algo.greedy, PARAMS.max_rate, tmp_path / "policy.pt")
+    loaded = torch.jit.load(str(path))
+    states = random_states(64)
+    out = loaded(states)
+    assert out.shape == (64, 1) and out.dtype == torch.float32
+    assert bool((out.abs() <= PARAMS.max_rate).all())
+    torch.testing.assert_close(out, algo.greedy(states).detach())
+    # The collector's policy without noise is the greedy policy.
+    td = TensorDict({"observation": states}, [64])
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        action = algo.policy(td)["action"]
+    torch.testing.assert_close(action, out)
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_targets_mask_terminal_states_and_bootstrap_truncated_ones(name):
+    """With every target critic's output raised by 1000, a terminal transition's target stays
+    the reward (a small critic loss), a truncated one's takes gamma * 1000 from the next
+    state (a huge one)."""
+    algo = learner(name)
+    for attr in dir(algo.loss):
+        if attr.startswith("target_") and attr.endswith("_params"):
+            params = getattr(algo.loss, attr)
+            if params is None:
+                continue
+            for key in params.keys(True, True):
+                key = key if isinstance(key, tuple) else (key,)
+                if key[-2:] in (("head", "bias"), ("value_head", "bias")):
+                    params.set(key, torch.full_like(params.get(key), 1000.0))
+    key = CRITIC_LOSS[name]
+    terminal = float(algo.loss(batch(64, terminated=True, reward=1.0))[key])
+    truncated = float(algo.loss(batch(64, truncated=True, reward=1.0))[key])
+    assert terminal < 2.0, terminal
+    assert truncated > 1e4, truncated
+
+
+@pytest.mark.parametrize(("name", "kind"), [("ddpg", OrnsteinUhlenbeckProcessModule),
+                                            ("naf", OrnsteinUhlenbeckProcessModule),
+                                            ("td3", AdditiveGaussianModule), ("sac", None)])
+def test_each_learner_brings_its_exploration(name, kind):
+    algo = learner(name)
+    if kind is None:  # SAC samples from its own stochastic actor
+        assert algo.exploration is None and algo.collector_policy is algo.policy
+        td = TensorDict({"observation": random_states(256)}, [256])
+        with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+            sampled = algo.collector_policy(td)["action"]
+        assert float((sampled - algo.greedy(td["observation"])).abs().mean()) > 1e-3
+        assert bool((sampled.abs() <= PARAMS.max_rate).all())
+    else:
+        assert isinstance(algo.exploration, kind)
+        assert isinstance(algo.collector_policy, TensorDictSequential)
+
+
+def test_td3_noise_scales_are_on_the_normalised_action():
+    algo = learner("td3")
+    assert algo.loss.policy_noise == pytest.approx(0.2 * PARAMS.max_rate)
+    assert algo.loss.noise_clip == pytest.approx(0.5 * PARAMS.max_rate)
+    torch.testing.assert_close(algo.loss.max_action, torch.tensor([PARAMS.max_rate]))
+
+
+def test_td3_updates_its_actor_and_targets_every_second_step_only():
+    algo = learner("td3")
+    optimizer = torch.optim.Adam(algo.param_groups())
+    stepper = GuardedOptimizationStepper(algo)
+    actor = list(algo.loss.actor_network_params.values(True, True))
+    critic = list(algo.loss.qvalue_network_params.values(True, True))
+
+    def snapshot(params):
+        return [p.detach().clone() for p in params]
+
+    for step, actor_moves in ((1, False), (2, True), (3, False)):
+        a0, c0 = snapshot(actor), snapshot(critic)
+        trainer = SimpleNamespace(optimizer=optimizer, clip_grad_norm=False, clip_norm=None,
+                                  _optim_count=step, collected_frames=0)
+        losses = stepper.step(trainer, batch(32))
+        assert "loss_actor" in losses.keys()  # computed and logged on every step
+        moved = any(not torch.equal(p.detach(), b) for p, b in zip(actor, a0, strict=True))
+        assert moved == actor_moves, step
+        assert any(not torch.equal(p.detach(), b) for p, b in zip(critic, c0, strict=True))
+        assert algo.updates_targets(step) == actor_moves
+    assert all(ALGORITHMS[n].updates_targets(ALGORITHMS[n], s) for n in ("ddpg", "naf", "sac")
+               for s in (1, 2, 3))
+
+
+def test_sac_learns_its_temperature_and_exports_the_tanh_of_its_mean():
+    algo = learner("sac")
+    groups = algo.param_groups()
+    assert any(algo.loss.log_alpha is p for g in groups for p in g["params"])
+    states = random_states(16)
+    loc = algo.greedy.actor(states)[0]
+    torch.testing.assert_close(algo.greedy(states), PARAMS.max_rate * torch.tanh(loc))
+    assert float(algo.loss.target_entropy) == -1.0  # "auto": minus the action dimension
