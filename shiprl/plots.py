@@ -33,6 +33,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
+from scipy import stats
 
 from shiprl.baselines import PursuitController, RandomController
 from shiprl.envs.dynamics import ShipParams
@@ -40,7 +41,7 @@ from shiprl.envs.rewards import RewardParams
 from shiprl.envs.ship_env import FIXED_START, sample_starts
 from shiprl.evaluate import load_policy, load_run_config, one_cpu_thread
 from shiprl.render import draw_field, draw_ship
-from shiprl.report import is_multirun, job_dirs, t_quantile95
+from shiprl.report import is_multirun, job_dirs
 from shiprl.rollout import OUT_OF_BOUNDS, PASSED, TIMED_OUT, rollout
 from shiprl.validation import reward_params, ship_params
 
@@ -394,7 +395,7 @@ def _band(ax, runs: list[dict], column: str, colour: str, label: str) -> None:
     mean = curves.mean(0)
     ax.plot(x, mean, color=colour, lw=2, label=label)
     if len(runs) > 1:
-        half = t_quantile95(len(runs) - 1) * curves.std(0, ddof=1) / math.sqrt(len(runs))
+        half = stats.t.ppf(0.975, len(runs) - 1) * curves.std(0, ddof=1) / math.sqrt(len(runs))
         low, high = mean - half, mean + half
         if column == "success":
             low, high = np.clip(low, 0, 1), np.clip(high, 0, 1)

@@ -54,7 +54,9 @@ def make_fake_run(
         "out_of_bounds_rate": 0.1, "timeout_rate": 0.0, "mean_steps_to_gate": 1000.0,
         "median_steps_to_gate": 950.0, "p95_steps_to_gate": 1800.0, "episodes": episodes,
         "frames": int(lengths.sum()), "wall_time_s": 12.0,
-        "first_success_90": {"episode": 20, "frames": 1000},
+        "first_validation_target": {"success": 0.97, "episode": 20, "frames": 1000,
+                                    "wall_time_s": 6.0},
+        "last": {"success_rate": 0.85},
     }
     record.update(summary or {})
     (path / "summary.json").write_text(json.dumps(record))

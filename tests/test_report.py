@@ -12,21 +12,26 @@ from test_plots import make_fake_multirun
 from shiprl import report
 
 
-def _job(algo, init, seed, rate, steps, episode, wall):
+def _job(algo, init, seed, rate, steps, episode, wall, last=None):
     return {"algo": algo, "init": init, "seed": seed, "episodes": 5, "summary": {
         "success_rate": rate, "success_ci95": [rate - 0.05, min(1.0, rate + 0.05)],
         "mean_steps_to_gate": steps, "p95_steps_to_gate": steps and 2 * steps, "wall_time_s": wall,
-        "mean_return": 10.0 * seed,
-        "first_success_90": {"episode": episode, "frames": None if episode is None else
-                             100 * episode}}}
+        "mean_return": 10.0 * seed, "evaluation_episodes": 1 if init == "fixed" else 1000,
+        "last": {"success_rate": rate if last is None else last},
+        "first_validation_target": {
+            "success": 0.97, "episode": episode,
+            "frames": None if episode is None else 100 * episode,
+            "wall_time_s": None if episode is None else wall / 2}}}
 
 
 JOBS = [
-    _job("ddpg", "random", 0, 0.90, 1000, 150, 30.0),
-    _job("ddpg", "random", 1, 0.80, 1200, None, 50.0),
-    _job("ddpg", "random", 2, 0.70, 1400, 250, 40.0),
+    _job("ddpg", "random", 0, 0.90, 1000, 150, 30.0, last=0.5),
+    _job("ddpg", "random", 1, 0.80, 1200, None, 50.0, last=0.6),
+    _job("ddpg", "random", 2, 0.70, 1400, 250, 40.0, last=0.7),
     _job("naf", "random", 0, 0.95, 900, 80, 20.0),
     _job("naf", "fixed", 3, 1.00, 600, 40, 10.0),
+    _job("naf", "fixed", 5, 1.00, 600, 40, 10.0),
+    _job("naf", "fixed", 6, 0.00, None, None, 10.0),
     _job("ddpg", "fixed", 4, 0.00, None, None, 11.0)  # null: none reached the gate,
 ]
 
@@ -51,21 +56,28 @@ def test_one_row_per_algorithm_and_init_with_the_summaries_numbers(multirun):
     assert list(rows) == [("ddpg", "fixed"), ("naf", "fixed"), ("ddpg", "random"),
                           ("naf", "random")]
     ddpg = rows[("ddpg", "random")]
-    low = 0.8 - 4.303 * 0.1 / np.sqrt(3)  # t interval over 3 seeds, clipped at 1
-    assert ddpg["success rate [95% CI]"] == f"0.800 [{low:.3f}, 1.000]"
+    # Mean of the per-seed rates 0.9, 0.8, 0.7 with a t interval over 3 seeds: the 97.5%
+    # quantile of t with 2 degrees of freedom is 4.303; standard error 0.1 / sqrt(3).
+    half = 4.302653 * 0.1 / np.sqrt(3)
+    assert ddpg["success [95% CI]"] == f"0.800 [{0.8 - half:.3f}, 1.000]"
+    assert ddpg["per seed"] == "0.700-0.900"
+    assert ddpg["last policy"] == "0.500-0.700"
     assert ddpg["steps to gate: mean (p95)"] == "1,200 (2,400)"
-    assert ddpg["episodes to 90%"] == "200 (2/3 seeds)"
-    assert ddpg["frames to 90%"] == "20,000 (2/3 seeds)"
+    assert ddpg["time to 97% (s)"] == "18 (2/3 seeds)"  # median of 15 and 20
+    assert ddpg["frames to 97%"] == "20,000 (2/3 seeds)"
     assert ddpg["wall time (s)"] == "40"
     assert ddpg["seeds"] == "0, 1, 2"
     assert ddpg["mean return"] == "10.0"
     assert "200 episodes" in ddpg["paper"]
-    naf = rows[("naf", "random")]  # one seed: its own Wilson interval
-    assert naf["success rate [95% CI]"] == "0.950 [0.900, 1.000]"
-    assert naf["episodes to 90%"] == "80 (1/1 seeds)" and naf["seeds"] == "0"
+    naf = rows[("naf", "random")]  # one seed: the Wilson interval of 950 of 1000 episodes
+    assert naf["success [95% CI]"] == "0.950 [0.935, 0.962]"
+    assert naf["frames to 97%"] == "8,000 (1/1 seeds)" and naf["seeds"] == "0"
     assert "100 episodes" in naf["paper"]
+    fixed = rows[("naf", "fixed")]  # 2 of 3 seeds passed: Wilson over the seeds
+    assert fixed["success [95% CI]"] == "2/3 seeds [0.208, 0.939]"
     never = rows[("ddpg", "fixed")]
-    assert never["episodes to 90%"] == "not reached (0/1 seeds)"
+    assert never["success [95% CI]"] == "0/1 seeds [0.000, 0.793]"
+    assert never["time to 97% (s)"] == "not reached (0/1 seeds)"
     assert never["steps to gate: mean (p95)"] == "- (-)"
 
 
@@ -79,15 +91,16 @@ def test_cli_adds_baselines_and_writes_report_md(multirun, capsys):
         assert ("pursuit baseline", init) in rows and ("random baseline", init) in rows
     # The fake runs stop after 400 steps: pursuit from the fixed start cannot arrive in time,
     # while some random starts lie within 240 m of the gate.
-    assert rows[("pursuit baseline", "fixed")]["success rate [95% CI]"].startswith("0.000")
-    assert not rows[("pursuit baseline", "random")]["success rate [95% CI]"].startswith("0.000")
+    assert rows[("pursuit baseline", "fixed")]["success [95% CI]"].startswith("0.000")
+    assert not rows[("pursuit baseline", "random")]["success [95% CI]"].startswith("0.000")
     assert "random: 50 random starts drawn with seed 12345" in written
 
 
-def test_t_quantile():
-    assert report.t_quantile95(1) == pytest.approx(12.706)
-    assert report.t_quantile95(30) == pytest.approx(2.042, abs=2e-3)
-    assert report.t_quantile95(1000) == pytest.approx(1.962, abs=1e-3)
+def test_t_interval_matches_the_textbook_value():
+    mean, low, high = report.mean_ci95([0.9, 0.8, 0.7])
+    assert mean == pytest.approx(0.8)
+    assert high - mean == pytest.approx(4.302653 * 0.1 / np.sqrt(3), rel=1e-5)
+    assert report.mean_ci95([0.5])[1] != report.mean_ci95([0.5])[1]  # NaN: one value
 
 
 def test_bad_inputs_give_clear_errors(tmp_path, capsys):
@@ -105,19 +118,6 @@ def test_bad_inputs_give_clear_errors(tmp_path, capsys):
     summary.write_text('{\n  "algo": "ddpg",\n  oops\n}')
     with pytest.raises(ValueError, match=r"0/summary\.json:3: not valid JSON"):
         report.load_jobs(folder)
-
-
-def test_seeds_that_agree_still_get_an_interval(tmp_path):
-    """Two seeds at 0% have no spread; the pooled Wilson interval over their 2 x 100 episodes
-    keeps the interval honest."""
-    jobs = [_job("naf", "random", s, 0.0, None, None, 5.0) for s in (0, 1)]
-    for job in jobs:
-        job["summary"]["evaluation_episodes"] = 100
-    rows = _table_rows(report.build_report(make_fake_multirun(tmp_path / "m", jobs),
-                                           baselines=False))
-    high = report.wilson_interval(0, 200)[1]
-    assert rows[("naf", "random")]["success rate [95% CI]"] == f"0.000 [0.000, {high:.3f}]"
-    assert high > 0.01
 
 
 def test_unfinished_jobs_are_left_out_and_named(tmp_path):
