@@ -44,13 +44,14 @@ replay_buffer:               # TorchRL's TensorDictReplayBufferConfig
 optimizer:                   # TorchRL's AdamConfig; learning rates come from algo.*_lr / algo.lr
   eps: 1.0e-8                # Adam epsilon (torch's default; TorchRL's config defaults to 1e-4)
 
-exploration:                 # Ornstein-Uhlenbeck noise on the normalised action a / max_rate
+exploration:                 # the noise of algo.noise, on the normalised action a / max_rate
   theta: 0.15                # mean reversion
   sigma: 1.0                 # noise scale
   dt: 1.0                    # time step of the discrete OU process (1 = the DDPG paper's form)
   eps_init: 1.0              # initial multiplier of the noise
   eps_end: 0.1               # final multiplier, reached after annealing_frames (= eps_init: no annealing)
   annealing_frames: 100000   # frames over which the multiplier goes from eps_init to eps_end
+  gaussian_std: 0.1          # std of the Gaussian noise (algo.noise=gaussian; the TD3 paper's 0.1)
 
 eval:                        # greedy (noise-free) evaluation; init=fixed uses the fixed start for both sets
   every_frames: 10240        # periodic validation interval in frames (0: only at the end)

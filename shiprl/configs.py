@@ -70,6 +70,7 @@ class ExplorationConfig:
     eps_init: float = 1.0
     eps_end: float = 0.1
     annealing_frames: int = 100_000
+    gaussian_std: float = 0.1
 
 
 @dataclass
@@ -81,6 +82,7 @@ class AlgoConfig:
     tau: float = 0.001
     features: str = "gate"
     clip_grad_norm: float | None = None
+    noise: str = "ou"
 
 
 @dataclass
@@ -103,7 +105,6 @@ class TD3Config(DDPGConfig):
     policy_delay: int = 2
     policy_noise: float = 0.2
     noise_clip: float = 0.5
-    exploration_std: float = 0.1
     loss_function: str = "l2"
 
 
@@ -117,6 +118,7 @@ class SACConfig(DDPGConfig):
     alpha_init: float = 1.0
     learn_alpha: bool = True
     target_entropy: Any = "auto"
+    noise: str = "none"
     loss_function: str = "l2"
 
 

@@ -17,6 +17,8 @@ from shiprl.envs import RewardParams, ShipParams
 from shiprl.envs.ship_env import INITS
 from shiprl.models import FEATURES
 
+NOISES = ("ou", "gaussian", "none")
+
 
 class ConfigError(ValueError):
     """A configuration value is out of its allowed range."""
@@ -95,6 +97,7 @@ def validate_config(cfg: DictConfig) -> None:
     _check(0 < algo.gamma < 1, "algo.gamma", algo.gamma, "a number in (0, 1)")
     _check(0 < algo.tau <= 1, "algo.tau", algo.tau, "a number in (0, 1]")
     _check(algo.features in FEATURES, "algo.features", algo.features, f"one of {FEATURES}")
+    _check(algo.noise in NOISES, "algo.noise", algo.noise, f"one of {NOISES}")
     if algo.clip_grad_norm is not None:
         _positive(cfg, "algo.clip_grad_norm")
     algorithm = ALGORITHMS[algo.name]
@@ -108,8 +111,9 @@ def validate_config(cfg: DictConfig) -> None:
                f"exactly {expected} positive layer sizes" if expected
                else "one or more positive sizes")
     algorithm.check_config(algo, _check)
-    for key in ("theta", "sigma", "dt", "eps_init", "annealing_frames"):
-        _positive(cfg, f"exploration.{key}", allow_zero=key in ("sigma", "eps_init"))
+    for key in ("theta", "sigma", "dt", "eps_init", "annealing_frames", "gaussian_std"):
+        _positive(cfg, f"exploration.{key}",
+                  allow_zero=key in ("sigma", "eps_init", "gaussian_std"))
     _positive(cfg, "exploration.eps_end", allow_zero=True)
     _check(cfg.exploration.eps_end <= cfg.exploration.eps_init, "exploration.eps_end",
            cfg.exploration.eps_end,

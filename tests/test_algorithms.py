@@ -28,10 +28,10 @@ CRITIC_LOSS = {"ddpg": "loss_value", "naf": "loss_value", "td3": "loss_qvalue",
                "sac": "loss_qvalue"}
 
 
-def learner(name: str, seed: int = 0) -> Algorithm:
+def learner(name: str, seed: int = 0, **algo) -> Algorithm:
     torch.manual_seed(seed)
     cfg = OmegaConf.merge(OmegaConf.structured(ShipRLConfig),
-                          {"algo": OmegaConf.structured(CONFIGS[name])})
+                          {"algo": OmegaConf.structured(CONFIGS[name])}, {"algo": algo})
     return make_learner(cfg, PARAMS)
 
 
@@ -80,21 +80,30 @@ def test_targets_mask_terminal_states_and_bootstrap_truncated_ones(name):
     assert truncated > 1e4, truncated
 
 
-@pytest.mark.parametrize(("name", "kind"), [("ddpg", OrnsteinUhlenbeckProcessModule),
-                                            ("naf", OrnsteinUhlenbeckProcessModule),
-                                            ("td3", AdditiveGaussianModule), ("sac", None)])
-def test_each_learner_brings_its_exploration(name, kind):
-    algo = learner(name)
-    if kind is None:  # SAC samples from its own stochastic actor
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+@pytest.mark.parametrize(("noise", "kind"), [("ou", OrnsteinUhlenbeckProcessModule),
+                                             ("gaussian", AdditiveGaussianModule),
+                                             ("none", None)])
+def test_every_learner_takes_every_exploration_noise(name, noise, kind):
+    algo = learner(name, noise=noise)
+    td = TensorDict({"observation": random_states(256)}, [256])
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        sampled = algo.collector_policy(td.clone())["action"]
+    assert bool((sampled.abs() <= PARAMS.max_rate + 1e-6).all())
+    spread = float((sampled - algo.greedy(td["observation"])).abs().mean())
+    if kind is None:
         assert algo.exploration is None and algo.collector_policy is algo.policy
-        td = TensorDict({"observation": random_states(256)}, [256])
-        with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
-            sampled = algo.collector_policy(td)["action"]
-        assert float((sampled - algo.greedy(td["observation"])).abs().mean()) > 1e-3
-        assert bool((sampled.abs() <= PARAMS.max_rate).all())
+        # Only SAC's stochastic actor explores without added noise.
+        assert (spread > 1e-3) == (name == "sac"), spread
     else:
         assert isinstance(algo.exploration, kind)
         assert isinstance(algo.collector_policy, TensorDictSequential)
+        assert spread > 1e-3
+
+
+def test_default_noise_of_each_learner():
+    assert {n: OmegaConf.structured(c).noise for n, c in CONFIGS.items()} == {
+        "ddpg": "ou", "naf": "ou", "td3": "ou", "sac": "none"}
 
 
 def test_td3_noise_scales_are_on_the_normalised_action():

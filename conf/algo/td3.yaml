@@ -6,6 +6,7 @@ name: td3                    # learner name (shiprl.algorithms.ALGORITHMS)
 gamma: 0.99                  # discount factor
 tau: 0.005                   # soft target update rate (applied with each actor update)
 features: gate               # network input: "gate" (normalised state + bearing and distance to the gate) or "state"
+noise: ou                    # exploration noise: ou (the paper's) | gaussian | none (see the exploration section)
 clip_grad_norm: null         # gradient-norm clipping (null = none)
 actor_hidden: [200, 200]     # actor hidden layers (ReLU), tanh output (the paper's DDPG sizes)
 critic_hidden: [400, 300]    # each critic's hidden layers; the action enters at the second one
@@ -16,5 +17,4 @@ critic_final_init: 3.0e-4    # uniform init bound of the critics' last layer
 policy_delay: 2              # the actor and the targets are updated every policy_delay-th step
 policy_noise: 0.2            # std of the target policy smoothing noise, on a / max_rate
 noise_clip: 0.5              # the smoothing noise is clipped to +-noise_clip, on a / max_rate
-exploration_std: 0.1         # std of the Gaussian exploration noise, on a / max_rate (no OU)
 loss_function: l2            # critic regression loss: l2 (the paper's) | l1 | smooth_l1

@@ -20,7 +20,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.data import Bounded
-from torchrl.modules import OrnsteinUhlenbeckProcessModule
+from torchrl.modules import AdditiveGaussianModule, OrnsteinUhlenbeckProcessModule
 from torchrl.objectives import LossModule
 
 from shiprl.envs.dynamics import ShipParams
@@ -76,17 +76,30 @@ class Algorithm(ABC):
         trainable parameter of the loss."""
 
     def _make_exploration(self) -> nn.Module | None:
-        """The module appended to the collector's policy (None: the policy explores by
-        itself). Default: the paper's Ornstein-Uhlenbeck process on the normalised action,
-        so its sigma is scaled by max_rate to act on rad/s; annealed by ``step(frames)``."""
-        ex = self.exploration_cfg
+        """The module appended to the collector's policy, chosen by ``algo.noise``: "ou" (the
+        paper's Ornstein-Uhlenbeck process), "gaussian" (uncorrelated, std
+        ``exploration.gaussian_std``) or "none" (a stochastic policy explores by itself).
+        Both noises act on the normalised action a / max_rate, so their scales are multiplied
+        by max_rate to act on rad/s, and both are annealed from ``eps_init`` to ``eps_end``
+        over ``annealing_frames`` (``step(frames)``)."""
+        ex, max_rate = self.exploration_cfg, self.params.max_rate
+        if self.cfg.noise == "none":
+            return None
+        if self.cfg.noise == "gaussian":
+            return AdditiveGaussianModule(
+                spec=self.action_spec,
+                sigma_init=float(ex.eps_init),
+                sigma_end=float(ex.eps_end),
+                annealing_num_steps=ex.annealing_frames,
+                std=ex.gaussian_std * max_rate,
+            )
         return OrnsteinUhlenbeckProcessModule(
             spec=self.action_spec,
             eps_init=ex.eps_init,
             eps_end=ex.eps_end,
             annealing_num_steps=ex.annealing_frames,
             theta=ex.theta,
-            sigma=ex.sigma * self.params.max_rate,
+            sigma=ex.sigma * max_rate,
             dt=ex.dt,
         )
 

@@ -14,8 +14,8 @@ from shiprl.models import GaussianActor, GaussianActorMean
 
 class SAC(DDPG):
     """Actor 2 x 200 giving a Gaussian's location and scale, squashed by tanh to the rate
-    bound; the collector samples from it (no added noise) and the exported policy is its
-    deterministic mean ``max_rate * tanh(loc)``. Critics as DDPG's."""
+    bound; the collector samples from it (``noise: none`` adds nothing) and the exported
+    policy is its deterministic mean ``max_rate * tanh(loc)``. Critics as DDPG's."""
 
     name = "sac"
     learning_rate_keys = ("actor_lr", "critic_lr", "alpha_lr")
@@ -46,9 +46,6 @@ class SAC(DDPG):
             target_entropy=algo.target_entropy,
             action_spec=self.action_spec,
         )
-
-    def _make_exploration(self):
-        return None  # the stochastic actor explores
 
     def param_groups(self):
         groups = [

@@ -3,7 +3,6 @@ smoothing and a delayed actor (and target) update, with the paper's DDPG network
 
 from __future__ import annotations
 
-from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import TD3Loss
 
 from shiprl.algorithms.ddpg import DDPG
@@ -36,12 +35,6 @@ class TD3(DDPG):
              "lr": self.cfg.critic_lr},
         ]
 
-    def _make_exploration(self):
-        """Uncorrelated Gaussian noise of a constant std (the TD3 paper's exploration)."""
-        std = self.cfg.exploration_std * self.params.max_rate
-        return AdditiveGaussianModule(spec=self.action_spec, sigma_init=1.0, sigma_end=1.0,
-                                      annealing_num_steps=1, std=std)
-
     def applied_losses(self, optim_step):
         # The actor learns every policy_delay-th step only; the critics every step.
         if optim_step % self.cfg.policy_delay == 0:
@@ -54,7 +47,7 @@ class TD3(DDPG):
     @classmethod
     def check_config(cls, algo, check):
         check(algo.policy_delay >= 1, "algo.policy_delay", algo.policy_delay, "an integer >= 1")
-        for key in ("policy_noise", "noise_clip", "exploration_std"):
+        for key in ("policy_noise", "noise_clip"):
             check(algo[key] >= 0, f"algo.{key}", algo[key], "a number >= 0")
         check(algo.loss_function in LOSS_FUNCTIONS, "algo.loss_function", algo.loss_function,
               f"one of {LOSS_FUNCTIONS}")
