@@ -37,8 +37,8 @@ lint: install
 bench: install  ## environment and optimisation throughput, printed as tables
 	$(BIN)/python -m shiprl.bench $(ARGS)
 
-sweep: install  ## the paper's sweep: 2 algorithms x 2 inits x 3 seeds, two jobs at a time
-	$(BIN)/python -m shiprl -m algo=ddpg,naf init=fixed,random seed=0,1,2 \
+sweep: install  ## the results sweep: 4 learners x 2 inits x 5 seeds, two jobs at a time
+	$(BIN)/python -m shiprl -m algo=ddpg,naf,td3,sac init=fixed,random seed=0,1,2,3,4 \
 		hydra/launcher=joblib hydra.launcher.n_jobs=2 trainer.progress_bar=false \
 		hydra.sweep.dir=$(SWEEP) $(ARGS)
 
@@ -48,15 +48,19 @@ figures: install  ## figures for a run or multirun folder: make figures RUN=outp
 report: install  ## Markdown table of a multirun folder: make report RUN=outputs/multirun/...
 	$(BIN)/python -m shiprl.report $(RUN)
 
+# make sweep's job order: algo (ddpg, naf, td3, sac) x init (fixed, random) x seed (0-4), so
+# job 10 * a + 5 * i + s; the figures below are seed 0's.
 docs: install  ## README table and figures from the sweep folder SWEEP (make sweep's job order)
 	$(BIN)/python -m shiprl.plots $(SWEEP)
 	$(BIN)/python -m shiprl.report $(SWEEP)
 	cp $(SWEEP)/learning_curves.png docs/learning_curves.png
 	cp $(SWEEP)/0/train_trajectories.png docs/ddpg_fixed_train_trajectories.png
-	cp $(SWEEP)/6/train_trajectories.png docs/naf_fixed_train_trajectories.png
-	cp $(SWEEP)/3/greedy_trajectories.png docs/ddpg_random_greedy_trajectories.png
-	cp $(SWEEP)/9/greedy_trajectories.png docs/naf_random_greedy_trajectories.png
-	cp $(SWEEP)/9/success_map.png docs/naf_random_success_map.png
+	cp $(SWEEP)/10/train_trajectories.png docs/naf_fixed_train_trajectories.png
+	cp $(SWEEP)/5/greedy_trajectories.png docs/ddpg_random_greedy_trajectories.png
+	cp $(SWEEP)/15/greedy_trajectories.png docs/naf_random_greedy_trajectories.png
+	cp $(SWEEP)/25/greedy_trajectories.png docs/td3_random_greedy_trajectories.png
+	cp $(SWEEP)/35/greedy_trajectories.png docs/sac_random_greedy_trajectories.png
+	cp $(SWEEP)/15/success_map.png docs/naf_random_success_map.png
 	cp $(SWEEP)/report.md docs/report.md
 
 clean:

@@ -200,7 +200,7 @@ def _learning_setup(algo: str):
     learner = make_learner(cfg, params)
     buffer = instantiate(cfg.replay_buffer)
     buffer.extend(env.rollout(200, break_when_any_done=False).reshape(-1))
-    optimizer = instantiate(cfg.optimizer)(learner.param_groups)
+    optimizer = instantiate(cfg.optimizer)(learner.param_groups())
     return learner, buffer, optimizer, SoftUpdate(learner.loss, tau=cfg.algo.tau), cfg
 
 
@@ -208,16 +208,23 @@ def pipeline_update_runner(algo: str, updates: int) -> Callable[[], int]:
     learner, buffer, optimizer, target_update, cfg = _learning_setup(algo)
     clip = cfg.algo.clip_grad_norm
 
+    params = [p for g in optimizer.param_groups for p in g["params"]]
+    count = 0
+
     def run() -> int:
+        nonlocal count
         for _ in range(updates):
-            losses = learner.loss(buffer.sample())
-            sum(v for k, v in losses.items() if k.startswith("loss")).backward()
+            count += 1  # the learner's own schedule (TD3: actor and targets every 2nd step)
+            losses = learner.compute_losses(buffer.sample())
+            applied = learner.applied_losses(count)
+            sum(v for k, v in losses.items()
+                if k.startswith("loss") and (applied is None or k in applied)).backward()
             if clip is not None:
-                torch.nn.utils.clip_grad_norm_(
-                    [p for g in learner.param_groups for p in g["params"]], clip)
+                torch.nn.utils.clip_grad_norm_(params, clip)
             optimizer.step()
             optimizer.zero_grad()
-            target_update.step()
+            if learner.updates_targets(count):
+                target_update.step()
         return updates
 
     return run
@@ -274,6 +281,8 @@ def optim_section(args: argparse.Namespace) -> None:
     runners = {
         "DDPG (pipeline)": pipeline_update_runner("ddpg", steps),
         "NAF (pipeline)": pipeline_update_runner("naf", steps),
+        "TD3 (pipeline)": pipeline_update_runner("td3", steps),
+        "SAC (pipeline)": pipeline_update_runner("sac", steps),
         "DDPG (plain PyTorch)": plain_ddpg_runner(steps),
     }
     for threads in args.optim_threads:
@@ -298,7 +307,7 @@ def train_section(args: argparse.Namespace) -> None:
     print(f"## train: end-to-end training throughput (defaults, threads "
           f"{torch.get_num_threads()}), median of {min(args.repeats, 3)} runs")
     rows = []
-    for algo in ("ddpg", "naf"):
+    for algo in ("ddpg", "naf", "td3", "sac"):
         fps, ups = [], []
         for _ in range(min(args.repeats, 3)):
             cfg = compose_config([

@@ -11,7 +11,9 @@ For a run folder (see :func:`write_run_figures`, also called at the end of train
   headings, the learned policy above the pursuit baseline.
 
 For a multirun folder, ``learning_curves.png``: per init, the mean over seeds of each
-algorithm's smoothed curves with a 95% band, and the random controller's level.
+algorithm's smoothed curves with a 95% band, and the random controller's level; and
+``validation_curves.png``: per init, each algorithm's periodic validation success against
+frames and against wall time, one line per seed (what model selection chose from).
 
 Figures have fixed pixel sizes (:data:`SIZES` at :data:`DPI`) and are drawn on the Agg canvas
 without pyplot, so they work headless and leave matplotlib's global state alone.
@@ -52,12 +54,13 @@ SIZES = {  # inches at DPI; the multirun figure is 4 inches tall per init
     "greedy_trajectories": (8.0, 7.0),
     "success_map": (16.0, 8.5),
     "learning_curves": (12.0, 4.0),
+    "validation_curves": (12.0, 4.0),
 }
 EPISODE_COLUMNS = ("episode", "frames", "return", "length", "success", "out_of_bounds",
                    "timed_out")
 OUTCOME_COLOURS = {PASSED: "tab:blue", OUT_OF_BOUNDS: "tab:red", TIMED_OUT: "tab:orange"}
 HEADINGS = (("N", 0.0), ("E", math.pi / 2), ("S", -math.pi), ("W", -math.pi / 2))
-ALGO_COLOURS = {"ddpg": "tab:blue", "naf": "tab:orange"}
+ALGO_COLOURS = {"ddpg": "tab:blue", "naf": "tab:orange", "td3": "tab:green", "sac": "tab:purple"}
 # The success map rolls out 4 x MAP_GRID^2 ships through a 2 x 200 x 200 policy network: its
 # cost is set by the slowest ship. Every start can reach the gate in about 2300 steps (the
 # pursuit baseline's slowest from rest needs about 2100), so the map stops at MAP_MAX_STEPS
@@ -402,6 +405,48 @@ def _band(ax, runs: list[dict], column: str, colour: str, label: str) -> None:
         ax.fill_between(x, low, high, color=colour, alpha=0.25, lw=0)
 
 
+def read_evaluations(path: str | Path) -> dict[str, np.ndarray]:
+    """``evaluations.csv`` as float columns (frames, wall_time_s, success_rate, ...)."""
+    with Path(path).open() as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in (rows[0] if rows else {})}
+
+
+def plot_multirun_validation_curves(folder, out=None) -> Path:
+    """Per init (rows): validation success against frames (left) and wall time (right), one
+    thin line per seed in the algorithm's colour."""
+    folder = Path(folder)
+    groups: dict[str, list[tuple[str, dict]]] = {}
+    for job in job_dirs(folder):
+        if not (job / "evaluations.csv").is_file():
+            continue
+        info = run_info(job)
+        evals = read_evaluations(job / "evaluations.csv")
+        if evals:
+            groups.setdefault(str(info["init"]), []).append((str(info["algo"]), evals))
+    if not groups:
+        raise ValueError(f"{folder}: no job with evaluations.csv")
+    fig = _figure("validation_curves", rows=len(groups))
+    axes = np.atleast_2d(fig.subplots(len(groups), 2, squeeze=False))
+    for row, init in enumerate(sorted(groups)):
+        labelled = set()
+        for algo, evals in groups[init]:
+            colour = ALGO_COLOURS.get(algo, "0.5")
+            label = None if algo in labelled else algo
+            labelled.add(algo)
+            for col, x in enumerate(("frames", "wall_time_s")):
+                axes[row, col].plot(evals[x], evals["success_rate"], color=colour, lw=1,
+                                    alpha=0.8, label=label)
+        for col, xlabel in enumerate(("frames", "wall time (s)")):
+            ax = axes[row, col]
+            ax.set_title(f"{init} start: validation success")
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel("success rate")
+            ax.set_ylim(-0.03, 1.03)
+            ax.legend(loc="lower right")
+    return _save(fig, Path(out) if out else folder / "validation_curves.png")
+
+
 # ----------------------------------------------------------------------------- CLI
 def write_figures(folder, jobs: bool = False) -> list[Path]:
     """Figures for a run folder, or the sweep's learning curves for a multirun folder (and,
@@ -410,7 +455,7 @@ def write_figures(folder, jobs: bool = False) -> list[Path]:
     if not folder.is_dir():
         raise FileNotFoundError(f"{folder}: no such folder")
     if is_multirun(folder):
-        paths = [plot_multirun_learning_curves(folder)]
+        paths = [plot_multirun_learning_curves(folder), plot_multirun_validation_curves(folder)]
         if jobs:
             for job in job_dirs(folder):
                 paths += write_run_figures(job)

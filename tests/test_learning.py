@@ -12,7 +12,7 @@ import pytest
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo", ["ddpg", "naf"])
+@pytest.mark.parametrize("algo", ["ddpg", "naf", "sac", "td3"])
 def test_fixed_start_policy_passes_the_gate(tmp_path, algo):
     run_dir = tmp_path / algo
     env = {**os.environ, "RL_WARNINGS": "False", "PYTHONWARNINGS": "ignore"}
@@ -23,6 +23,6 @@ def test_fixed_start_policy_passes_the_gate(tmp_path, algo):
     )
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["success_rate"] == 1.0, summary  # the greedy policy passes the gate
-    first = summary["first_success_90"]["episode"]
-    assert first is not None and first <= 100, summary["first_success_90"]
+    assert summary["success_rate"] == 1.0, summary  # the exported greedy policy passes
+    first = summary["first_validation_target"]["episode"]
+    assert first is not None and first <= 100, summary["first_validation_target"]

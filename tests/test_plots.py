@@ -42,6 +42,11 @@ def make_fake_run(
         rows.append(f"{i},{lengths[: i + 1].sum()},{rng.normal(50 + i, 5):.3f},{n},"
                     f"{success[i]},{1 - success[i]},0")
     (path / "episodes.csv").write_text("\n".join(rows) + "\n")
+    evals = ["frames,episodes,wall_time_s,success_rate,out_of_bounds_rate,timeout_rate,"
+             "mean_steps_to_gate,mean_return"]
+    for k in range(1, 5):
+        evals.append(f"{1000 * k},{5 * k},{3.0 * k},{min(1.0, 0.25 * k)},0,0,900,50")
+    (path / "evaluations.csv").write_text("\n".join(evals) + "\n")
     walks = [np.cumsum(rng.normal(0, 5, size=(n, 2)), 0) + rng.uniform(100, 900, 2)
              for n in lengths]
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
@@ -99,15 +104,17 @@ def test_run_figures_have_expected_sizes(run_dir, capsys):
         assert png_size(path) == expected_px(name)
 
 
-def test_multirun_learning_curves(tmp_path, capsys):
+def test_multirun_learning_and_validation_curves(tmp_path, capsys):
     jobs = [{"algo": a, "init": i, "seed": s, "episodes": 20 + 5 * s}
-            for a in ("ddpg", "naf") for i in ("fixed", "random") for s in (0, 1)]
+            for a in ("ddpg", "naf", "td3", "sac") for i in ("fixed", "random") for s in (0, 1)]
     folder = make_fake_multirun(tmp_path / "multi", jobs)
     assert plots.main([str(folder)]) == 0
-    path = folder / "learning_curves.png"
-    assert capsys.readouterr().out.split() == [str(path)]
-    assert path.stat().st_size > 10_000
-    assert png_size(path) == expected_px("learning_curves", rows=2)
+    names = ("learning_curves", "validation_curves")
+    assert capsys.readouterr().out.split() == [str(folder / f"{n}.png") for n in names]
+    for name in names:
+        path = folder / f"{name}.png"
+        assert path.stat().st_size > 10_000
+        assert png_size(path) == expected_px(name, rows=2)
 
 
 def test_success_grid_counts_outcomes():
