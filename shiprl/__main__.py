@@ -52,8 +52,9 @@ def train(cfg: DictConfig) -> float:
 
     try:
         graph = trainer.prepare(cfg, run_dir)
-    except (ImportError, InstantiationException, ValueError, TypeError) as err:
-        # e.g. the logger's package is not installed
+    except (ConfigError, ImportError, InstantiationException) as err:
+        # a bad value, or e.g. the logger's package is not installed; any other exception is
+        # a bug and keeps its traceback and the run folder
         _refuse(run_dir, err)
     summary = trainer.train(cfg, run_dir, graph)
     log.info(

@@ -290,19 +290,6 @@ class RunClock(TrainerHookBase):
         self.started = time.perf_counter()
 
 
-class LossLogger(StatelessHook):
-    """Logs the mean of each scalar loss entry over the optimisation steps of a batch."""
-
-    def register(self, trainer: Trainer, name: str = "loss_logger") -> None:
-        self.trainer = trainer
-        trainer.register_op("post_optim_complete_log", self)
-
-    def __call__(self, optim_count: int, losses: TensorDictBase) -> None:
-        values = {f"train/{k}": float(v.float().mean()) for k, v in losses.items()}
-        values["train/optim_steps"] = optim_count
-        self.trainer._log(**values)
-
-
 class NonFiniteLossError(FloatingPointError):
     """A loss or gradient norm became NaN or Inf."""
 

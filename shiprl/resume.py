@@ -51,13 +51,23 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("overrides", nargs="*", help="key=value, e.g. collector.total_frames=N")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="[%(asctime)s][%(name)s] %(message)s")
+    from shiprl.trainer import checkpoint_frames, latest_checkpoint, run
+
+    # Every refusal comes before anything in the run folder is touched.
     try:
         cfg = load_run_config(args.run_dir, args.overrides)
         validate_config(cfg)
+        checkpoint = latest_checkpoint(args.run_dir)
+        if checkpoint is None:
+            raise FileNotFoundError(f"no checkpoint to resume from in {args.run_dir}/checkpoints")
+        done = checkpoint_frames(checkpoint)
+        if done > cfg.collector.total_frames:
+            raise ConfigError(
+                f"collector.total_frames={cfg.collector.total_frames} is invalid for this "
+                f"resume: expected at least the {done} frames already trained"
+            )
     except (ConfigError, FileNotFoundError) as err:
         raise SystemExit(f"shiprl.resume: {err}") from None
-    from shiprl.trainer import run
-
     OmegaConf.save(cfg, args.run_dir / ".hydra" / "config.yaml")
     summary = run(cfg, args.run_dir, resume=True)
     log.info("resumed run finished at %d frames: success %.1f%%", summary["frames"],

@@ -38,7 +38,6 @@ from shiprl.hooks import (
     ExplorationAnnealer,
     GreedyEvaluator,
     GuardedOptimizationStepper,
-    LossLogger,
     RunClock,
     TargetUpdater,
 )
@@ -154,7 +153,10 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
         clip_norm=clip,
         progress_bar=cfg.trainer.progress_bar,
         save_trainer_interval=cfg.trainer.checkpoint_every_frames,
-        log_interval=cfg.trainer.log_every_frames,
+        # Trainer._log writes a key when more than log_interval frames passed since its last
+        # row; one less than the configured interval gives a row every log_every_frames.
+        # The losses are logged by the Trainer itself (auto_log_optim_steps).
+        log_interval=cfg.trainer.log_every_frames - 1,
         checkpoint=Checkpoint(),
         checkpoint_rotation=CheckpointRotation(
             run_dir / CHECKPOINT_DIR, keep_last=cfg.trainer.keep_checkpoints
@@ -170,7 +172,6 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
         ExplorationAnnealer(learner.exploration).register(trainer)
         trainer.exploration_module = learner.exploration  # checkpointed with the run
     UpdateWeights(collector, update_weights_interval=1).register(trainer)
-    LossLogger().register(trainer)
     clock = RunClock()
     clock.register(trainer)
     stop = cfg.trainer.early_stop
@@ -189,6 +190,11 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     if not folder.is_dir() or not any(folder.iterdir()):
         return None
     return CheckpointRotation(folder, keep_last=1).latest()
+
+
+def checkpoint_frames(checkpoint: Path) -> int:
+    """The frames a checkpoint was written at, from its name (``checkpoint-<frames>``)."""
+    return int(Path(checkpoint).name.rsplit("-", 1)[-1])
 
 
 def prepare(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> TrainingGraph:

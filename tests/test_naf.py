@@ -154,3 +154,12 @@ def test_non_finite_loss_is_a_clear_error_naming_the_step():
         GuardedOptimizationStepper(algorithm).step(trainer, batch(8))
     for p, b in zip(loss.q_network_params.values(True, True), before, strict=True):
         torch.testing.assert_close(p.detach(), b)  # nothing was applied
+
+
+@pytest.mark.parametrize("value_type", ["TD1", "TDLambda"])
+def test_multi_step_estimators_are_refused_over_single_transition_replay(value_type):
+    from torchrl.objectives.utils import ValueEstimators
+
+    _, loss = make_loss()
+    with pytest.raises(NotImplementedError, match="single-transition replay"):
+        loss.make_value_estimator(getattr(ValueEstimators, value_type), gamma=GAMMA)

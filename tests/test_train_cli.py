@@ -323,3 +323,65 @@ def test_early_stopping_on_patience_stops_and_stays_stopped_on_resume(tmp_path):
     result = shiprl(str(run_dir), cwd=tmp_path, module="shiprl.resume")
     assert result.returncode == 0, result.stderr[-3000:]
     assert json.loads((run_dir / "summary.json").read_text())["frames"] == 768
+
+
+def test_every_metric_is_logged_once_at_the_configured_interval(tmp_path):
+    run_dir = train(tmp_path, "run", "trainer.log_every_frames=128")
+    scalars = next((run_dir / "logs").glob("*/scalars"))
+    logged = sorted(str(p.relative_to(scalars)) for p in scalars.rglob("*.csv"))
+    names = [Path(p).stem for p in logged]
+    assert len(names) == len(set(names)), logged  # no metric under two names
+    for name in ("optim_steps", "loss_actor", "loss_value", "grad_norm"):
+        with (scalars / f"{name}.csv").open() as f:
+            steps = [int(float(line.split(",")[0])) for line in f if line.strip()]
+        assert steps == [128, 256, 384, 512], name  # one row per batch of 128 frames
+    every_256 = train(tmp_path, "run256", "trainer.log_every_frames=256")
+    scalars = next((every_256 / "logs").glob("*/scalars"))
+    with (scalars / "optim_steps.csv").open() as f:
+        assert [int(float(line.split(",")[0])) for line in f if line.strip()] == [256, 512]
+
+
+def snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+def test_a_refused_resume_leaves_the_run_folder_byte_for_byte(tmp_path):
+    run_dir = train(tmp_path, "run")
+    before = snapshot(run_dir)
+    short = shiprl(str(run_dir), "collector.total_frames=256", cwd=tmp_path,
+                   module="shiprl.resume")
+    assert short.returncode != 0 and "Traceback" not in short.stderr
+    assert short.stderr.strip().splitlines()[-1] == (
+        "shiprl.resume: collector.total_frames=256 is invalid for this resume: expected at "
+        "least the 512 frames already trained")
+    assert snapshot(run_dir) == before
+    import shutil
+
+    shutil.rmtree(run_dir / "checkpoints")
+    before = snapshot(run_dir)
+    none = shiprl(str(run_dir), cwd=tmp_path, module="shiprl.resume")
+    assert none.returncode != 0 and "Traceback" not in none.stderr
+    assert "no checkpoint to resume from" in none.stderr.strip().splitlines()[-1]
+    assert snapshot(run_dir) == before
+
+
+def test_a_bug_while_building_keeps_its_traceback_and_the_run_folder(tmp_path):
+    run_dir = tmp_path / "run"
+    code = (
+        "import sys, shiprl.trainer as t\n"
+        "def broken(*args, **kwargs):\n"
+        "    raise ValueError('a bug, not a bad value')\n"
+        "t.make_collector = broken\n"
+        "from shiprl.__main__ import main\n"
+        f"sys.argv = ['shiprl', *{TINY!r}, 'hydra.run.dir={run_dir}']\n"
+        "main()\n"
+    )
+    env = {**os.environ, "RL_WARNINGS": "False", "PYTHONWARNINGS": "ignore",
+           "HYDRA_FULL_ERROR": "1"}
+    result = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode != 0
+    assert "Traceback" in result.stderr and "a bug, not a bad value" in result.stderr
+    assert "cannot start" not in result.stderr
+    assert run_dir.is_dir()

@@ -98,27 +98,22 @@ class NAFLoss(LossModule):
             self.state_value_network.out_keys = [self.tensor_keys.state_value]
 
     def make_value_estimator(self, value_type: ValueEstimators = None, **hyperparams):
+        """Only TD(0): the replay buffer holds shuffled single transitions, over which the
+        multi-step returns of TD(1) or TD(lambda) would chain unrelated transitions."""
         from torchrl.objectives.utils import default_value_kwargs
-        from torchrl.objectives.value import TD0Estimator, TD1Estimator, TDLambdaEstimator
+        from torchrl.objectives.value import TD0Estimator
 
         if value_type is None:
             value_type = self.default_value_estimator
+        if value_type != ValueEstimators.TD0:
+            raise NotImplementedError(
+                f"value_type={value_type} is not supported by NAFLoss: expected "
+                f"{ValueEstimators.TD0} (single-transition replay)"
+            )
         self.value_type = value_type
         kwargs = dict(default_value_kwargs(value_type))
         kwargs.update(hyperparams)
-        classes = {
-            ValueEstimators.TD0: TD0Estimator,
-            ValueEstimators.TD1: TD1Estimator,
-            ValueEstimators.TDLambda: TDLambdaEstimator,
-        }
-        if value_type not in classes:
-            raise NotImplementedError(
-                f"value_type={value_type} is not supported by NAFLoss: expected one of "
-                f"{list(classes)}"
-            )
-        self._value_estimator = classes[value_type](
-            value_network=self.state_value_network, **kwargs
-        )
+        self._value_estimator = TD0Estimator(value_network=self.state_value_network, **kwargs)
         self._forward_value_estimator_keys()
         return self
 
