@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.trainers import DefaultOptimizationStepper, Trainer, TrainerHookBase
 
 from shiprl.rollout import rollout, summarize
@@ -118,8 +118,11 @@ class EpisodeRecorder(TrainerHookBase):
     def state_dict(self) -> dict:
         lengths = torch.tensor([len(p) for p in self.paths], dtype=torch.int64)
         xy = torch.from_numpy(np.concatenate(self.paths)) if self.paths else torch.zeros(0, 2)
+        pending = {str(ship): torch.from_numpy(np.concatenate(parts))
+                   for ship, parts in self._pending.items() if parts}
         return {
             "episodes": self.episodes,
+            "pending": pending,  # paths of the episodes in flight, by ship
             "recent_success": torch.tensor(list(self.recent_success)),
             "recent_return": torch.tensor(list(self.recent_return)),
             "path_lengths": lengths,
@@ -133,7 +136,8 @@ class EpisodeRecorder(TrainerHookBase):
         xy = state["path_xy"].numpy()
         bounds = np.concatenate([[0], np.cumsum(state["path_lengths"].numpy())])
         self.paths = [xy[a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-        self._pending = {}
+        self._pending = {int(ship): [path.numpy()]
+                         for ship, path in state.get("pending", {}).items()}
         self.table.truncate(self.episodes)
 
 
@@ -288,6 +292,41 @@ class RunClock(TrainerHookBase):
     def load_state_dict(self, state: dict) -> None:
         self.previous = float(state["elapsed"])
         self.started = time.perf_counter()
+
+
+class RandomStreams(TrainerHookBase):
+    """Every random stream of a run, and the episodes in flight, for checkpoints.
+
+    Holds torch's global generator (network noise, TD3's smoothing, SAC's sampling, the
+    exploration noise, the replay sampler), each environment's start-state generator, and the
+    collector's carried tensordict (the ships' states, step counts, returns and the OU noise
+    of the episodes in flight). Loading them makes a resumed run continue exactly as the
+    uninterrupted one would on the CPU. Register it after the collector, so that it is
+    restored after the collector's own state.
+    """
+
+    def __init__(self, collector, generators):
+        """``generators``: a callable giving the environments' generators (a SerialEnv
+        builds its environments lazily)."""
+        self.collector, self.generators = collector, generators
+
+    def register(self, trainer: Trainer, name: str = "random_streams") -> None:
+        trainer.register_module(name, self)
+
+    def state_dict(self) -> dict:
+        return {
+            "torch": torch.get_rng_state(),
+            "envs": [g.get_state() for g in self.generators()],
+            "carrier": self.collector._carrier.to_dict(),
+            "carrier_batch": list(self.collector._carrier.batch_size),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        torch.set_rng_state(state["torch"])
+        for generator, saved in zip(self.generators(), state["envs"], strict=True):
+            generator.set_state(saved)
+        self.collector._carrier = TensorDict.from_dict(
+            state["carrier"], batch_size=list(state["carrier_batch"]))
 
 
 class NonFiniteLossError(FloatingPointError):

@@ -38,6 +38,7 @@ from shiprl.hooks import (
     ExplorationAnnealer,
     GreedyEvaluator,
     GuardedOptimizationStepper,
+    RandomStreams,
     RunClock,
     TargetUpdater,
 )
@@ -115,6 +116,15 @@ def evaluation_starts(cfg: DictConfig, params: ShipParams, split: str) -> torch.
     return sample_starts(count, "random", params, torch.Generator().manual_seed(seed))
 
 
+def env_generators(env: EnvBase) -> list[torch.Generator]:
+    """The start-state generators of the ship environments behind ``env``."""
+    base = env.base_env
+    if isinstance(base, SerialEnv):
+        base.start()  # builds its environments if not done yet
+        return [e._generator for e in base._envs]
+    return [base._generator]
+
+
 @dataclass
 class TrainingGraph:
     trainer: Trainer
@@ -181,6 +191,8 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
         stop_at=stop.target_success, patience=stop.patience,
     )
     evaluator.register(trainer)
+    RandomStreams(collector, lambda: env_generators(env)).register(trainer)  # last
+
     return TrainingGraph(trainer, learner, recorder, evaluator, clock, params, reward)
 
 

@@ -385,3 +385,45 @@ def test_a_bug_while_building_keeps_its_traceback_and_the_run_folder(tmp_path):
     assert "Traceback" in result.stderr and "a bug, not a bad value" in result.stderr
     assert "cannot start" not in result.stderr
     assert run_dir.is_dir()
+
+
+def test_a_killed_and_resumed_run_is_the_uninterrupted_run(tmp_path):
+    """SIGKILL after the first checkpoint, resume: the metrics and the final policy are those
+    of the same run left alone (wall times aside)."""
+    import signal
+    import time
+
+    config = [*TINY, "collector.total_frames=4096", "trainer.checkpoint_every_frames=1024",
+              "trainer.updates_per_frame=1", "algo=td3", "trainer.figures=false"]
+    whole = tmp_path / "whole"
+    assert shiprl(*config, f"hydra.run.dir={whole}", cwd=tmp_path).returncode == 0
+    killed = tmp_path / "killed"
+    env = {**os.environ, "RL_WARNINGS": "False", "PYTHONWARNINGS": "ignore"}
+    proc = subprocess.Popen([sys.executable, "-m", "shiprl", *config, f"hydra.run.dir={killed}"],
+                            cwd=tmp_path, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while not list((killed / "checkpoints").glob("checkpoint-*")):
+        assert proc.poll() is None and time.monotonic() < deadline, "no checkpoint written"
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    from shiprl.trainer import checkpoint_frames, latest_checkpoint
+
+    assert checkpoint_frames(latest_checkpoint(killed)) < 4096  # it was really interrupted
+    assert not (killed / "summary.json").exists()
+    result = shiprl(str(killed), cwd=tmp_path, module="shiprl.resume")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert (killed / "episodes.csv").read_text() == (whole / "episodes.csv").read_text()
+
+    def without_wall_time(run_dir):
+        return [{k: v for k, v in r.items() if k != "wall_time_s"}
+                for r in read_rows(run_dir / "evaluations.csv")]
+
+    assert without_wall_time(killed) == without_wall_time(whole)
+    for name in ("policy.pt", "policy_last.pt"):
+        a = torch.jit.load(str(killed / name)).state_dict()
+        b = torch.jit.load(str(whole / name)).state_dict()
+        assert a.keys() == b.keys()
+        for key in a:
+            assert torch.equal(a[key], b[key]), (name, key)
