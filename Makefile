@@ -38,7 +38,7 @@ bench: install  ## environment and optimisation throughput, printed as tables
 	$(BIN)/python -m shiprl.bench $(ARGS)
 
 sweep: install  ## the results sweep: 4 learners x 2 inits x 5 seeds, two jobs at a time
-	$(BIN)/python -m shiprl -m algo=ddpg,naf,td3,sac init=fixed,random seed=0,1,2,3,4 \
+	$(BIN)/python -m shiprl -m init=random,fixed algo=naf,ddpg,td3,sac seed=0,1,2,3,4 \
 		hydra/launcher=joblib hydra.launcher.n_jobs=2 trainer.progress_bar=false \
 		hydra.sweep.dir=$(SWEEP) $(ARGS)
 

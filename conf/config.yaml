@@ -7,7 +7,7 @@ defaults:
   - optimizer: adam          # TorchRL's registered optimizer config (torch.optim.Adam)
   - logger: csv              # TorchRL logger: csv | tensorboard | wandb | ... (if installed)
   - _self_
-  - algo: ddpg               # learner: ddpg | naf | td3 | sac  (conf/algo/*.yaml)
+  - algo: naf                # learner: naf | ddpg | td3 | sac  (conf/algo/*.yaml); NAF is the fastest to a good controller (README, Results)
   - init: random             # start states: fixed | random  (conf/init/*.yaml)
 
 seed: 0                      # seeds torch, the environment's start states and the OU noise
@@ -33,7 +33,7 @@ env:
 
 collector:
   frames_per_batch: 1024     # ship-steps collected between optimisation phases
-  total_frames: 196608       # training length in ship-steps (frames), 192 batches
+  total_frames: 163840       # most frames (ship-steps) to train, 160 batches; early stopping may end sooner
   init_random_frames: 10240  # warm-up frames with uniform random actions (kept in the buffer)
 
 replay_buffer:               # TorchRL's TensorDictReplayBufferConfig
@@ -71,7 +71,7 @@ trainer:
   figures: true              # write the run's figures at the end of training
   select_best: true          # policy.pt = the best validated policy (false: the last one); policy_last.pt is always the last
   early_stop:                # stop training early, judged on the periodic validation (null = off)
-    target_success: null     # stop once validation success reaches this
+    target_success: 0.97     # stop once validation success reaches this (init=fixed: 1.0, the start passes)
     patience: null           # stop after this many validations without a better policy
 
 hydra:
@@ -86,7 +86,7 @@ hydra:
              python -m shiprl.resume RUN_DIR collector.total_frames=N     (continue a run)
 
       == Configuration groups ==
-      algo: ddpg, naf, td3, sac            the learner (conf/algo/)
+      algo: ddpg, naf, sac, td3            the learner (conf/algo/)
       init: fixed, random                  the start states (conf/init/)
       optimizer: adam, adamw, ...          TorchRL's registered optimizer configs
       logger: csv, tensorboard, wandb, ... TorchRL's loggers (the package must be installed)

@@ -58,7 +58,7 @@ class EnvConfig:
 @dataclass
 class CollectorConfig:
     frames_per_batch: int = 1024
-    total_frames: int = 196_608
+    total_frames: int = 163_840
     init_random_frames: int = 10_240
 
 
@@ -100,7 +100,7 @@ class DDPGConfig(AlgoConfig):
 class TD3Config(DDPGConfig):
     name: str = "td3"
     tau: float = 0.005
-    actor_lr: float = 1e-3
+    actor_lr: float = 1e-4
     critic_lr: float = 1e-3
     policy_delay: int = 2
     policy_noise: float = 0.2
@@ -144,7 +144,7 @@ class EvalConfig:
 
 @dataclass
 class EarlyStopConfig:
-    target_success: float | None = None
+    target_success: float | None = 0.97
     patience: int | None = None
 
 

@@ -84,7 +84,7 @@ def test_exported_policy_follows_the_contract(tmp_path, policy):
 
 
 @pytest.mark.parametrize(("algo", "lrs"), [
-    (DDPGConfig, [1e-4, 1e-3]), (NAFConfig, [1e-3]), (TD3Config, [1e-3, 1e-3]),
+    (DDPGConfig, [1e-4, 1e-3]), (NAFConfig, [1e-3]), (TD3Config, [1e-4, 1e-3]),
     (SACConfig, [3e-4, 3e-4, 3e-4]),
 ])
 def test_optimiser_groups_hold_every_trainable_parameter_with_its_learning_rate(algo, lrs):

@@ -1,5 +1,6 @@
 # TD3 (Fujimoto et al., 2018): DDPG's networks with twin critics, target policy smoothing and
-# a delayed actor update; TorchRL's TD3Loss. Hyperparameters are the TD3 paper's.
+# a delayed actor update; TorchRL's TD3Loss. Hyperparameters are the TD3 paper's, except the
+# actor's learning rate (DDPG's 1e-4, by measurement) and the paper's OU exploration noise.
 defaults:
   - td3_schema
 name: td3                    # learner name (shiprl.algorithms.ALGORITHMS)
@@ -10,7 +11,7 @@ noise: ou                    # exploration noise: ou (the paper's) | gaussian | 
 clip_grad_norm: null         # gradient-norm clipping (null = none)
 actor_hidden: [200, 200]     # actor hidden layers (ReLU), tanh output (the paper's DDPG sizes)
 critic_hidden: [400, 300]    # each critic's hidden layers; the action enters at the second one
-actor_lr: 1.0e-3             # actor learning rate (Adam)
+actor_lr: 1.0e-4             # actor learning rate (Adam); the TD3 paper's 1e-3 saturated the actor here (README)
 critic_lr: 1.0e-3            # critics' learning rate (Adam)
 actor_final_init: 3.0e-3     # uniform init bound of the actor's last layer
 critic_final_init: 3.0e-4    # uniform init bound of the critics' last layer
