@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e ".[dev]"
 	touch $(STAMP)
 
-train: install  ## the main job: DDPG from random starts (see conf/config.yaml); ARGS=... overrides
+train: install  ## the main job: NAF from random starts (see conf/config.yaml); ARGS=... overrides
 	$(BIN)/python -m shiprl $(ARGS)
 
 test: install  ## the whole suite, learning tests included
@@ -48,19 +48,20 @@ figures: install  ## figures for a run or multirun folder: make figures RUN=outp
 report: install  ## Markdown table of a multirun folder: make report RUN=outputs/multirun/...
 	$(BIN)/python -m shiprl.report $(RUN)
 
-# make sweep's job order: algo (ddpg, naf, td3, sac) x init (fixed, random) x seed (0-4), so
-# job 10 * a + 5 * i + s; the figures below are seed 0's.
+# make sweep's job order: init (random, fixed) x algo (naf, ddpg, td3, sac) x seed (0-4), so
+# job 20 * i + 5 * a + s; the figures below are seed 0's.
 docs: install  ## README table and figures from the sweep folder SWEEP (make sweep's job order)
 	$(BIN)/python -m shiprl.plots $(SWEEP)
 	$(BIN)/python -m shiprl.report $(SWEEP)
 	cp $(SWEEP)/learning_curves.png docs/learning_curves.png
-	cp $(SWEEP)/0/train_trajectories.png docs/ddpg_fixed_train_trajectories.png
-	cp $(SWEEP)/10/train_trajectories.png docs/naf_fixed_train_trajectories.png
+	cp $(SWEEP)/validation_curves.png docs/validation_curves.png
+	cp $(SWEEP)/25/train_trajectories.png docs/ddpg_fixed_train_trajectories.png
+	cp $(SWEEP)/20/train_trajectories.png docs/naf_fixed_train_trajectories.png
 	cp $(SWEEP)/5/greedy_trajectories.png docs/ddpg_random_greedy_trajectories.png
-	cp $(SWEEP)/15/greedy_trajectories.png docs/naf_random_greedy_trajectories.png
-	cp $(SWEEP)/25/greedy_trajectories.png docs/td3_random_greedy_trajectories.png
-	cp $(SWEEP)/35/greedy_trajectories.png docs/sac_random_greedy_trajectories.png
-	cp $(SWEEP)/15/success_map.png docs/naf_random_success_map.png
+	cp $(SWEEP)/0/greedy_trajectories.png docs/naf_random_greedy_trajectories.png
+	cp $(SWEEP)/10/greedy_trajectories.png docs/td3_random_greedy_trajectories.png
+	cp $(SWEEP)/15/greedy_trajectories.png docs/sac_random_greedy_trajectories.png
+	cp $(SWEEP)/0/success_map.png docs/naf_random_success_map.png
 	cp $(SWEEP)/report.md docs/report.md
 
 clean:
