@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -51,15 +52,20 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("overrides", nargs="*", help="key=value, e.g. collector.total_frames=N")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="[%(asctime)s][%(name)s] %(message)s")
-    from shiprl.trainer import checkpoint_frames, latest_checkpoint, run
+    from shiprl.trainer import checkpoint_frames, run, usable_checkpoint
 
     # Every refusal comes before anything in the run folder is touched.
     try:
         cfg = load_run_config(args.run_dir, args.overrides)
         validate_config(cfg)
-        checkpoint = latest_checkpoint(args.run_dir)
+        checkpoint, damaged = usable_checkpoint(args.run_dir)
         if checkpoint is None:
-            raise FileNotFoundError(f"no checkpoint to resume from in {args.run_dir}/checkpoints")
+            raise FileNotFoundError(
+                f"no checkpoint to resume from in {args.run_dir}/checkpoints"
+                + "".join(f"; {line}" for line in damaged))
+        for line in damaged:
+            print(f"shiprl.resume: skipping {line}; resuming from {checkpoint.name}",
+                  file=sys.stderr)
         done = checkpoint_frames(checkpoint)
         if done > cfg.collector.total_frames:
             raise ConfigError(

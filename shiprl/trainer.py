@@ -197,16 +197,44 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
 
 
 # --------------------------------------------------------------------------- running
-def latest_checkpoint(run_dir: Path) -> Path | None:
-    folder = Path(run_dir) / CHECKPOINT_DIR
-    if not folder.is_dir() or not any(folder.iterdir()):
-        return None
-    return CheckpointRotation(folder, keep_last=1).latest()
-
-
 def checkpoint_frames(checkpoint: Path) -> int:
     """The frames a checkpoint was written at, from its name (``checkpoint-<frames>``)."""
     return int(Path(checkpoint).name.rsplit("-", 1)[-1])
+
+
+def checkpoint_problem(checkpoint: Path) -> str | None:
+    """Why a checkpoint cannot be loaded, or None when its manifest reads and every file it
+    lists is there. (TorchRL writes a checkpoint under a temporary name and renames it, so
+    a kill during a write leaves the previous one whole; this catches later damage.)"""
+    try:
+        manifest = Checkpoint.manifest(checkpoint)
+        components = manifest["components"].values()
+    except Exception as err:  # any unreadable manifest means the same to a resume
+        return f"unreadable manifest ({type(err).__name__}: {err})"
+    for component in components:
+        for name in component["files"]:
+            if not (Path(checkpoint) / component["path"] / name).is_file():
+                return f"missing {component['path']}/{name}"
+    return None
+
+
+def usable_checkpoint(run_dir: Path) -> tuple[Path | None, list[str]]:
+    """The newest whole checkpoint of a run (None if there is none), and one line for each
+    newer, damaged one."""
+    folder = Path(run_dir) / CHECKPOINT_DIR
+    found = [p for p in folder.glob("checkpoint-*") if p.name.rsplit("-", 1)[-1].isdigit()]
+    damaged = []
+    for checkpoint in sorted(found, key=checkpoint_frames, reverse=True):
+        problem = checkpoint_problem(checkpoint)
+        if problem is None:
+            return checkpoint, damaged
+        damaged.append(f"{checkpoint}: damaged, {problem}")
+    return None, damaged
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    """The newest whole checkpoint of a run, or None."""
+    return usable_checkpoint(run_dir)[0]
 
 
 def prepare(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> TrainingGraph:
@@ -217,9 +245,13 @@ def prepare(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> Train
     run_dir.mkdir(parents=True, exist_ok=True)
     graph = build(cfg, run_dir)
     if resume:
-        checkpoint = latest_checkpoint(run_dir)
+        checkpoint, damaged = usable_checkpoint(run_dir)
+        for line in damaged:
+            log.warning("skipping %s", line)
         if checkpoint is None:
-            raise FileNotFoundError(f"no checkpoint to resume from in {run_dir / CHECKPOINT_DIR}")
+            raise FileNotFoundError(
+                f"no checkpoint to resume from in {run_dir / CHECKPOINT_DIR}"
+                + "".join(f"; {line}" for line in damaged))
         graph.trainer.load_from_file(checkpoint)
         done = graph.trainer.collected_frames
         if done > cfg.collector.total_frames:

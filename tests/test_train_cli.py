@@ -427,3 +427,42 @@ def test_a_killed_and_resumed_run_is_the_uninterrupted_run(tmp_path):
         assert a.keys() == b.keys()
         for key in a:
             assert torch.equal(a[key], b[key]), (name, key)
+
+
+def damage(checkpoint: Path) -> str:
+    """Delete one file the checkpoint's manifest lists; returns its relative path."""
+    manifest = json.loads((checkpoint / "manifest.json").read_text())
+    component = manifest["components"]["loss_module"]
+    relative = f"{component['path']}/{component['files'][0]}"
+    (checkpoint / relative).unlink()
+    return relative
+
+
+def test_a_damaged_newest_checkpoint_is_named_and_the_previous_one_used(tmp_path):
+    run_dir = train(tmp_path, "run", "trainer.keep_checkpoints=2",
+                    "trainer.checkpoint_every_frames=128")
+    checkpoints = sorted((run_dir / "checkpoints").glob("checkpoint-*"))
+    assert len(checkpoints) == 2 and checkpoints[-1].name == "checkpoint-000000000512"
+    missing = damage(checkpoints[-1])
+    result = shiprl(str(run_dir), "collector.total_frames=1024", cwd=tmp_path,
+                    module="shiprl.resume")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert (f"checkpoint-000000000512: damaged, missing {missing}; resuming from "
+            f"{checkpoints[0].name}") in result.stderr
+    evals = [int(r["frames"]) for r in read_rows(run_dir / "evaluations.csv")]
+    assert evals == [256, 512, 768, 1024]
+    assert json.loads((run_dir / "summary.json").read_text())["frames"] == 1024
+
+
+def test_a_resume_with_only_a_damaged_checkpoint_refuses_in_one_line(tmp_path):
+    run_dir = train(tmp_path, "run")
+    (checkpoint,) = (run_dir / "checkpoints").glob("checkpoint-*")
+    missing = damage(checkpoint)
+    before = snapshot(run_dir)
+    result = shiprl(str(run_dir), "collector.total_frames=1024", cwd=tmp_path,
+                    module="shiprl.resume")
+    assert result.returncode != 0 and "Traceback" not in result.stderr
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith("shiprl.resume: no checkpoint to resume from")
+    assert f"checkpoint-000000000512: damaged, missing {missing}" in last
+    assert snapshot(run_dir) == before
