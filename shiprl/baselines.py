@@ -14,12 +14,14 @@ evaluated and plotted wherever a learned ``policy.pt`` can. The pursuit controll
 
   The damping term compensates the first-order lag of the turning rate (T = 5 s): turning
   about from (500, 500), k_d = 0 overshoots the bearing by 0.42 rad, k_d = 5 by 1e-4 rad. The
-  default gains ``k_p = 2 /s``, ``k_d = 5`` come
-  from a sweep on 1000 uniform random starts (seed 12345): every k_p in [1, 8] with k_d in
-  [0, 8] passes 97.2-97.5% of them (these gains: 97.5%, 1122 steps to the gate on average);
-  k_p = 0.5 with k_d >= 5 turns too lazily (95.5% and less). All the failures start within
-  35 m of a wall, heading out: the turning rate needs seconds to build up, so the ship leaves
-  the field before it has turned.
+  default gains ``k_p = 2 /s``, ``k_d = 5`` are among the best of :func:`tune_pursuit`'s grid
+  on 1000 uniform random starts of their own seed (:data:`TUNING_SEED`, which no reported
+  number uses: validation uses 2024, tests 12345), ``python -m shiprl.baselines``: 14 of its 20
+  gain pairs pass 96.9% of those starts, and these gains are among the eight that also take
+  the fewest steps (1116 on average); k_p = 0.5 with k_d >= 5 turns too lazily (95.6% and
+  less). The failures start close to a wall,
+  heading out: the turning rate needs seconds to build up, so the ship leaves the field before
+  it has turned.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from torch import nn
 from shiprl.envs.dynamics import ShipParams
 
 BASELINES = ("pursuit", "random")
+TUNING_SEED = 777  # start states the pursuit gains are tuned on (not validation, not test)
 PURSUIT_KP = 2.0  # 1/s: turning rate per radian of bearing error
 PURSUIT_KD = 5.0  # dimensionless: damping on the current turning rate
 
@@ -83,3 +86,42 @@ def make_baseline(name: str, params: ShipParams | None = None, seed: int = 0) ->
     if name == "random":
         return RandomController(params, seed=seed)
     raise ValueError(f"baseline {name!r} is invalid: expected one of {BASELINES}")
+
+
+def tune_pursuit(
+    params: ShipParams | None = None, num_starts: int = 1000, seed: int = TUNING_SEED,
+    k_p_grid=(0.5, 1.0, 2.0, 4.0, 8.0), k_d_grid=(0.0, 2.5, 5.0, 7.5),
+) -> list[dict]:
+    """Success and mean steps to the gate of the pursuit law for every (k_p, k_d) of the grid
+    on ``num_starts`` random starts drawn with ``seed``, best first (success, then steps)."""
+    from shiprl.envs.ship_env import sample_starts
+    from shiprl.rollout import rollout, summarize
+
+    params = params or ShipParams()
+    starts = sample_starts(num_starts, "random", params, torch.Generator().manual_seed(seed))
+    rows = []
+    for k_p in k_p_grid:
+        for k_d in k_d_grid:
+            result = summarize(rollout(PursuitController(params, k_p, k_d), starts, params))
+            rows.append({"k_p": k_p, "k_d": k_d, "success_rate": result["success_rate"],
+                         "mean_steps_to_gate": result["mean_steps_to_gate"]})
+    return sorted(rows, key=lambda r: (-r["success_rate"], r["mean_steps_to_gate"]))
+
+
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+
+    parser = argparse.ArgumentParser(
+        prog="python -m shiprl.baselines",
+        description="Tune the pursuit gains on random starts of the tuning seed.")
+    parser.add_argument("--num-starts", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=TUNING_SEED)
+    args = parser.parse_args(argv)
+    print("| k_p | k_d | success | mean steps to gate |\n|---:|---:|---:|---:|")
+    for r in tune_pursuit(num_starts=args.num_starts, seed=args.seed):
+        print(f"| {r['k_p']} | {r['k_d']} | {r['success_rate']:.3f} | "
+              f"{r['mean_steps_to_gate']:.0f} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -79,3 +79,14 @@ def test_make_baseline_and_bad_gains():
         make_baseline("greedy")
     with pytest.raises(ValueError, match="k_p=-1"):
         PursuitController(PARAMS, k_p=-1)
+
+
+def test_pursuit_tuning_ranks_the_grid_best_first():
+    from shiprl.baselines import TUNING_SEED, tune_pursuit
+
+    rows = tune_pursuit(ShipParams(max_steps=600), num_starts=64, k_p_grid=(0.0, 2.0),
+                        k_d_grid=(5.0,))
+    # k_p = 0 never turns towards the gate: it only passes from starts already aimed at it.
+    assert [r["k_p"] for r in rows] == [2.0, 0.0]
+    assert rows[0]["success_rate"] > rows[1]["success_rate"]
+    assert TUNING_SEED not in (2024, 12345)  # neither the validation nor the test seed
