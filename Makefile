@@ -48,20 +48,21 @@ figures: install  ## figures for a run or multirun folder: make figures RUN=outp
 report: install  ## Markdown table of a multirun folder: make report RUN=outputs/multirun/...
 	$(BIN)/python -m shiprl.report $(RUN)
 
-# make sweep's job order: init (random, fixed) x algo (naf, ddpg, td3, sac) x seed (0-4), so
-# job 20 * i + 5 * a + s; the figures below are seed 0's.
-docs: install  ## README table and figures from the sweep folder SWEEP (make sweep's job order)
+# The figures are seed 0's, found by their summaries (SWEEP may also gather several sweeps:
+# multirun folders inside it count too).
+JOB = $(BIN)/python -m shiprl.report $(SWEEP) --job
+docs: install  ## README table and figures from the sweep folder SWEEP
 	$(BIN)/python -m shiprl.plots $(SWEEP)
 	$(BIN)/python -m shiprl.report $(SWEEP)
 	cp $(SWEEP)/learning_curves.png docs/learning_curves.png
 	cp $(SWEEP)/validation_curves.png docs/validation_curves.png
-	cp $(SWEEP)/25/train_trajectories.png docs/ddpg_fixed_train_trajectories.png
-	cp $(SWEEP)/20/train_trajectories.png docs/naf_fixed_train_trajectories.png
-	cp $(SWEEP)/5/greedy_trajectories.png docs/ddpg_random_greedy_trajectories.png
-	cp $(SWEEP)/0/greedy_trajectories.png docs/naf_random_greedy_trajectories.png
-	cp $(SWEEP)/10/greedy_trajectories.png docs/td3_random_greedy_trajectories.png
-	cp $(SWEEP)/15/greedy_trajectories.png docs/sac_random_greedy_trajectories.png
-	cp $(SWEEP)/0/success_map.png docs/naf_random_success_map.png
+	cp $$($(JOB) ddpg fixed 0)/train_trajectories.png docs/ddpg_fixed_train_trajectories.png
+	cp $$($(JOB) naf fixed 0)/train_trajectories.png docs/naf_fixed_train_trajectories.png
+	cp $$($(JOB) ddpg random 0)/greedy_trajectories.png docs/ddpg_random_greedy_trajectories.png
+	cp $$($(JOB) naf random 0)/greedy_trajectories.png docs/naf_random_greedy_trajectories.png
+	cp $$($(JOB) td3 random 0)/greedy_trajectories.png docs/td3_random_greedy_trajectories.png
+	cp $$($(JOB) sac random 0)/greedy_trajectories.png docs/sac_random_greedy_trajectories.png
+	cp $$($(JOB) naf random 0)/success_map.png docs/naf_random_success_map.png
 	cp $(SWEEP)/report.md docs/report.md
 
 clean:

@@ -54,7 +54,7 @@ exploration:                 # the noise of algo.noise, on the normalised action
   gaussian_std: 0.1          # std of the Gaussian noise (algo.noise=gaussian; the TD3 paper's 0.1)
 
 eval:                        # greedy (noise-free) evaluation; init=fixed uses the fixed start for both sets
-  every_frames: 10240        # periodic validation interval in frames (0: only at the end)
+  every_frames: 10240        # periodic validation interval in frames (0: only at the end, with early_stop off)
   validation_starts: 500     # random starts of the periodic validation (model selection, early stopping)
   validation_seed: 2024      # seed of the validation starts (must differ from test_seed)
   test_starts: 1000          # random starts of the final test of policy.pt and policy_last.pt (summary.json)

@@ -104,12 +104,17 @@ def mean_ci95(values) -> tuple[float, float, float]:
 
 # ----------------------------------------------------------------------------- reading
 def job_dirs(folder: str | Path) -> list[Path]:
-    """The numbered job folders of a multirun folder, in numeric order."""
+    """The numbered job folders of a multirun folder, in numeric order, then those of every
+    multirun folder inside it (a results folder may gather several sweeps, e.g. one extended
+    by another later), each with run outputs."""
     folder = Path(folder)
     if not folder.is_dir():
         raise FileNotFoundError(f"{folder}: no such folder")
     jobs = sorted((p for p in folder.iterdir() if p.is_dir() and p.name.isdigit()),
                   key=lambda p: int(p.name))
+    for part in sorted(p for p in folder.iterdir()
+                       if p.is_dir() and not p.name.isdigit() and (p / "multirun.yaml").is_file()):
+        jobs += job_dirs(part)
     return [p for p in jobs if (p / "summary.json").is_file() or (p / "episodes.csv").is_file()]
 
 
@@ -147,8 +152,18 @@ def load_jobs(folder: str | Path) -> list[Job]:
 
 
 def unfinished_jobs(folder: str | Path) -> list[str]:
-    """Names of the job folders that have no ``summary.json`` yet."""
-    return [d.name for d in job_dirs(folder) if not (d / "summary.json").is_file()]
+    """The job folders (relative to ``folder``) that have no ``summary.json`` yet."""
+    return [str(d.relative_to(folder)) for d in job_dirs(folder)
+            if not (d / "summary.json").is_file()]
+
+
+def find_job(folder: str | Path, algo: str, init: str, seed: int) -> Path:
+    """The finished job of ``folder`` that trained ``algo`` from ``init`` starts with
+    ``seed`` (the first, if several did)."""
+    for job in load_jobs(folder):
+        if job.key == (algo, init) and int(job.summary["seed"]) == int(seed):
+            return job.path
+    raise ValueError(f"{folder}: no finished job with algo={algo}, init={init}, seed={seed}")
 
 
 # ----------------------------------------------------------------------------- aggregation
@@ -339,7 +354,16 @@ def main(argv: list[str] | None = None) -> int:
                         help="seed of those start states (default: the runs' eval.test_seed, else "
                         f"{DEFAULT_START_SEED})")
     parser.add_argument("--no-baselines", action="store_true", help="leave out the baselines")
+    parser.add_argument("--job", nargs=3, metavar=("ALGO", "INIT", "SEED"),
+                        help="only print the folder of that finished job (no report)")
     args = parser.parse_args(argv)
+    if args.job:
+        try:
+            print(find_job(args.folder, args.job[0], args.job[1], int(args.job[2])))
+        except (ValueError, FileNotFoundError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        return 0
     try:
         text = build_report(args.folder, not args.no_baselines, args.num_starts, args.start_seed)
     except (ValueError, FileNotFoundError) as err:

@@ -192,7 +192,6 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
     )
     evaluator.register(trainer)
     RandomStreams(collector, lambda: env_generators(env)).register(trainer)  # last
-
     return TrainingGraph(trainer, learner, recorder, evaluator, clock, params, reward)
 
 

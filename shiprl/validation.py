@@ -139,5 +139,6 @@ def validate_config(cfg: DictConfig) -> None:
                "an integer >= 1, or null (off)")
     if stop.target_success is not None or stop.patience is not None:
         _check(cfg.eval.every_frames > 0, "eval.every_frames", cfg.eval.every_frames,
-               "> 0 when trainer.early_stop is on (it reads the periodic validation)")
+               "an integer > 0 while trainer.early_stop is on (it reads the periodic "
+               "validation; trainer.early_stop.target_success=null turns it off)")
     _positive(cfg, "optimizer.eps")

@@ -126,3 +126,17 @@ def test_unfinished_jobs_are_left_out_and_named(tmp_path):
     text = report.build_report(folder, baselines=False)
     assert _table_rows(text)[("ddpg", "random")]["seeds"] == "0"
     assert "no summary.json yet: jobs 1." in text
+
+
+def test_a_results_folder_may_gather_several_sweeps_and_find_a_job(tmp_path, capsys):
+    folder = tmp_path / "results"
+    make_fake_multirun(folder, JOBS[:3])
+    make_fake_multirun(folder / "extra", JOBS[3:4])  # a later sweep, kept inside
+    rows = _table_rows(report.build_report(folder, baselines=False))
+    assert rows[("ddpg", "random")]["seeds"] == "0, 1, 2"
+    assert rows[("naf", "random")]["seeds"] == "0"
+    assert report.find_job(folder, "naf", "random", 0) == folder / "extra" / "0"
+    assert report.main([str(folder), "--job", "ddpg", "random", "2"]) == 0
+    assert capsys.readouterr().out.strip() == str(folder / "2")
+    assert report.main([str(folder), "--job", "sac", "random", "0"]) == 2
+    assert "no finished job with algo=sac" in capsys.readouterr().err

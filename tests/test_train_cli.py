@@ -55,6 +55,12 @@ def read_rows(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+def without_wall_time(run_dir: Path) -> list[dict]:
+    """The rows of a run's evaluations.csv without the wall time column."""
+    return [{k: v for k, v in r.items() if k != "wall_time_s"}
+            for r in read_rows(run_dir / "evaluations.csv")]
+
+
 @pytest.mark.parametrize("algo", ALGOS)
 @pytest.mark.parametrize("init", ["fixed", "random"])
 def test_tiny_run_leaves_a_complete_run_folder(tmp_path, algo, init):
@@ -92,8 +98,8 @@ def test_same_seed_gives_the_same_metrics(tmp_path):
     a = train(tmp_path, "a", "seed=3")
     b = train(tmp_path, "b", "seed=3")
     c = train(tmp_path, "c", "seed=4")
-    for name in ("episodes.csv", "evaluations.csv"):
-        assert (a / name).read_text() == (b / name).read_text(), name
+    assert (a / "episodes.csv").read_text() == (b / "episodes.csv").read_text()
+    assert without_wall_time(a) == without_wall_time(b)  # wall times differ, all else equal
     assert (a / "episodes.csv").read_text() != (c / "episodes.csv").read_text()
 
 
@@ -129,7 +135,8 @@ def test_resume_refuses_a_shorter_run_and_unsafe_overrides(tmp_path):
 def test_multirun_puts_each_job_in_its_own_folder(tmp_path):
     sweep = tmp_path / "sweep"
     result = shiprl("-m", "algo=ddpg,naf", *TINY, "collector.total_frames=256",
-                    "eval.every_frames=0", "trainer.figures=false",
+                    "eval.every_frames=0", "trainer.early_stop.target_success=null",
+                    "trainer.figures=false",
                     f"hydra.sweep.dir={sweep}", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     algos = sorted(json.loads((sweep / str(i) / "summary.json").read_text())["algo"]
@@ -142,7 +149,9 @@ def test_multirun_puts_each_job_in_its_own_folder(tmp_path):
     ("override", "message"),
     [
         ("algo=foo", "Could not find 'algo/foo'"),
-        ("algo.actor_lr=-0.001", "algo.actor_lr=-0.001 is invalid"),
+        ("algo.lr=-0.001", "algo.lr=-0.001 is invalid"),
+        ("algo=td3 algo.actor_lr=-0.001", "algo.actor_lr=-0.001 is invalid"),
+        ("eval.every_frames=0", "eval.every_frames=0 is invalid"),
         ("replay_buffer.batch_size=20000", "replay_buffer.batch_size=20000 is invalid"),
         ("env.params.speed=0", "speed=0.0 is invalid"),
         ("algo.actor_lrr=0.1", "actor_lrr"),
@@ -154,7 +163,7 @@ def test_multirun_puts_each_job_in_its_own_folder(tmp_path):
 )
 def test_bad_overrides_fail_fast_and_leave_no_run(tmp_path, override, message):
     run_dir = tmp_path / "run"
-    result = shiprl(*TINY, override, f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    result = shiprl(*TINY, *override.split(), f"hydra.run.dir={run_dir}", cwd=tmp_path)
     assert result.returncode != 0
     assert message in result.stderr + result.stdout
     assert not run_dir.exists()
@@ -326,7 +335,7 @@ def test_early_stopping_on_patience_stops_and_stays_stopped_on_resume(tmp_path):
 
 
 def test_every_metric_is_logged_once_at_the_configured_interval(tmp_path):
-    run_dir = train(tmp_path, "run", "trainer.log_every_frames=128")
+    run_dir = train(tmp_path, "run", "algo=ddpg", "trainer.log_every_frames=128")
     scalars = next((run_dir / "logs").glob("*/scalars"))
     logged = sorted(str(p.relative_to(scalars)) for p in scalars.rglob("*.csv"))
     names = [Path(p).stem for p in logged]
@@ -335,7 +344,7 @@ def test_every_metric_is_logged_once_at_the_configured_interval(tmp_path):
         with (scalars / f"{name}.csv").open() as f:
             steps = [int(float(line.split(",")[0])) for line in f if line.strip()]
         assert steps == [128, 256, 384, 512], name  # one row per batch of 128 frames
-    every_256 = train(tmp_path, "run256", "trainer.log_every_frames=256")
+    every_256 = train(tmp_path, "run256", "algo=ddpg", "trainer.log_every_frames=256")
     scalars = next((every_256 / "logs").glob("*/scalars"))
     with (scalars / "optim_steps.csv").open() as f:
         assert [int(float(line.split(",")[0])) for line in f if line.strip()] == [256, 512]
@@ -415,10 +424,6 @@ def test_a_killed_and_resumed_run_is_the_uninterrupted_run(tmp_path):
     result = shiprl(str(killed), cwd=tmp_path, module="shiprl.resume")
     assert result.returncode == 0, result.stderr[-3000:]
     assert (killed / "episodes.csv").read_text() == (whole / "episodes.csv").read_text()
-
-    def without_wall_time(run_dir):
-        return [{k: v for k, v in r.items() if k != "wall_time_s"}
-                for r in read_rows(run_dir / "evaluations.csv")]
 
     assert without_wall_time(killed) == without_wall_time(whole)
     for name in ("policy.pt", "policy_last.pt"):
