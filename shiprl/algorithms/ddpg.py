@@ -17,6 +17,8 @@ class DDPG(Algorithm):
     name = "ddpg"
     learning_rate_keys = ("actor_lr", "critic_lr")
     layer_keys = {"actor_hidden": None, "critic_hidden": 2}
+    #: the loss's attribute holding the critic's (or critics') parameters
+    critic_params = "value_network_params"
 
     def _make_policies(self):
         algo = self.cfg
@@ -37,6 +39,6 @@ class DDPG(Algorithm):
         return [
             {"params": list(self.loss.actor_network_params.values(True, True)),
              "lr": self.cfg.actor_lr},
-            {"params": list(self.loss.value_network_params.values(True, True)),
+            {"params": list(getattr(self.loss, self.critic_params).values(True, True)),
              "lr": self.cfg.critic_lr},
         ]

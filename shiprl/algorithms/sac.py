@@ -19,6 +19,7 @@ class SAC(DDPG):
 
     name = "sac"
     learning_rate_keys = ("actor_lr", "critic_lr", "alpha_lr")
+    critic_params = "qvalue_network_params"
 
     def _make_policies(self):
         algo = self.cfg
@@ -48,12 +49,7 @@ class SAC(DDPG):
         )
 
     def param_groups(self):
-        groups = [
-            {"params": list(self.loss.actor_network_params.values(True, True)),
-             "lr": self.cfg.actor_lr},
-            {"params": list(self.loss.qvalue_network_params.values(True, True)),
-             "lr": self.cfg.critic_lr},
-        ]
+        groups = super().param_groups()  # the actor's and the critics'
         if self.loss.log_alpha.requires_grad:
             groups.append({"params": [self.loss.log_alpha], "lr": self.cfg.alpha_lr})
         return groups

@@ -7,6 +7,8 @@ from torchrl.objectives import TD3Loss
 
 from shiprl.algorithms.ddpg import DDPG
 
+LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")  # the critic regression losses TorchRL offers
+
 
 class TD3(DDPG):
     """DDPG's networks; ``TD3Loss`` with two critics. The noise scales of the config are on
@@ -14,6 +16,7 @@ class TD3(DDPG):
     are scaled to rad/s here."""
 
     name = "td3"
+    critic_params = "qvalue_network_params"
 
     def _make_loss(self):
         algo, max_rate = self.cfg, self.params.max_rate
@@ -26,14 +29,6 @@ class TD3(DDPG):
             noise_clip=algo.noise_clip * max_rate,
             loss_function=algo.loss_function,
         )
-
-    def param_groups(self):
-        return [
-            {"params": list(self.loss.actor_network_params.values(True, True)),
-             "lr": self.cfg.actor_lr},
-            {"params": list(self.loss.qvalue_network_params.values(True, True)),
-             "lr": self.cfg.critic_lr},
-        ]
 
     def applied_losses(self, optim_step):
         # The actor learns every policy_delay-th step only; the critics every step.
@@ -52,5 +47,3 @@ class TD3(DDPG):
         check(algo.loss_function in LOSS_FUNCTIONS, "algo.loss_function", algo.loss_function,
               f"one of {LOSS_FUNCTIONS}")
 
-
-LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
