@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import sys
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -52,26 +51,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("overrides", nargs="*", help="key=value, e.g. collector.total_frames=N")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="[%(asctime)s][%(name)s] %(message)s")
-    from shiprl.trainer import checkpoint_frames, run, usable_checkpoint
+    from shiprl.trainer import resumable_checkpoint, run
 
     # Every refusal comes before anything in the run folder is touched.
     try:
         cfg = load_run_config(args.run_dir, args.overrides)
         validate_config(cfg)
-        checkpoint, damaged = usable_checkpoint(args.run_dir)
-        if checkpoint is None:
-            raise FileNotFoundError(
-                f"no checkpoint to resume from in {args.run_dir}/checkpoints"
-                + "".join(f"; {line}" for line in damaged))
-        for line in damaged:
-            print(f"shiprl.resume: skipping {line}; resuming from {checkpoint.name}",
-                  file=sys.stderr)
-        done = checkpoint_frames(checkpoint)
-        if done > cfg.collector.total_frames:
-            raise ConfigError(
-                f"collector.total_frames={cfg.collector.total_frames} is invalid for this "
-                f"resume: expected at least the {done} frames already trained"
-            )
+        resumable_checkpoint(cfg, args.run_dir)
     except (ConfigError, FileNotFoundError) as err:
         raise SystemExit(f"shiprl.resume: {err}") from None
     OmegaConf.save(cfg, args.run_dir / ".hydra" / "config.yaml")

@@ -231,6 +231,23 @@ def usable_checkpoint(run_dir: Path) -> tuple[Path | None, list[str]]:
     return None, damaged
 
 
+def resumable_checkpoint(cfg: DictConfig, run_dir: Path) -> tuple[Path, list[str]]:
+    """The checkpoint a resume of ``run_dir`` with ``cfg`` continues from, and a line for each
+    damaged newer one it skips; touches nothing. No whole checkpoint, or fewer
+    ``collector.total_frames`` than already trained, raise FileNotFoundError or ConfigError."""
+    checkpoint, damaged = usable_checkpoint(run_dir)
+    if checkpoint is None:
+        raise FileNotFoundError(f"no checkpoint to resume from in {Path(run_dir) / CHECKPOINT_DIR}"
+                                + "".join(f"; {line}" for line in damaged))
+    done = checkpoint_frames(checkpoint)
+    if done > cfg.collector.total_frames:
+        raise ConfigError(
+            f"collector.total_frames={cfg.collector.total_frames} is invalid for this resume: "
+            f"expected at least the {done} frames already trained"
+        )
+    return checkpoint, damaged
+
+
 def latest_checkpoint(run_dir: Path) -> Path | None:
     """The newest whole checkpoint of a run, or None."""
     return usable_checkpoint(run_dir)[0]
@@ -244,20 +261,11 @@ def prepare(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> Train
     run_dir.mkdir(parents=True, exist_ok=True)
     graph = build(cfg, run_dir)
     if resume:
-        checkpoint, damaged = usable_checkpoint(run_dir)
+        checkpoint, damaged = resumable_checkpoint(cfg, run_dir)
         for line in damaged:
-            log.warning("skipping %s", line)
-        if checkpoint is None:
-            raise FileNotFoundError(
-                f"no checkpoint to resume from in {run_dir / CHECKPOINT_DIR}"
-                + "".join(f"; {line}" for line in damaged))
+            log.warning("skipping %s; resuming from %s", line, checkpoint.name)
         graph.trainer.load_from_file(checkpoint)
         done = graph.trainer.collected_frames
-        if done > cfg.collector.total_frames:
-            raise ConfigError(
-                f"collector.total_frames={cfg.collector.total_frames} is invalid for this "
-                f"resume: expected at least the {done} frames already trained"
-            )
         log.info("resumed from %s at %d frames", checkpoint, done)
     return graph
 
