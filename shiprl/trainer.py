@@ -248,11 +248,6 @@ def resumable_checkpoint(cfg: DictConfig, run_dir: Path) -> tuple[Path, list[str
     return checkpoint, damaged
 
 
-def latest_checkpoint(run_dir: Path) -> Path | None:
-    """The newest whole checkpoint of a run, or None."""
-    return usable_checkpoint(run_dir)[0]
-
-
 def prepare(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> TrainingGraph:
     """Validate the config and build the graph; when resuming, load the newest checkpoint.
     Nothing is trained yet, and a fresh run folder gets no file of shiprl's own."""

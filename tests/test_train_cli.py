@@ -417,9 +417,10 @@ def test_a_killed_and_resumed_run_is_the_uninterrupted_run(tmp_path):
         time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    from shiprl.trainer import checkpoint_frames, latest_checkpoint
+    from shiprl.trainer import checkpoint_frames, usable_checkpoint
 
-    assert checkpoint_frames(latest_checkpoint(killed)) < 4096  # it was really interrupted
+    newest, _ = usable_checkpoint(killed)
+    assert checkpoint_frames(newest) < 4096  # it was really interrupted
     assert not (killed / "summary.json").exists()
     result = shiprl(str(killed), cwd=tmp_path, module="shiprl.resume")
     assert result.returncode == 0, result.stderr[-3000:]
