@@ -1,0 +1,116 @@
+"""ONNX export (``python -m shiprl.onnx_export``): onnxruntime computes what policy.pt does."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+onnx = pytest.importorskip("onnx", reason="the onnx extra is not installed: pip install "
+                           "'shiprl[onnx]'")
+ort = pytest.importorskip("onnxruntime", reason="the onnx extra is not installed: pip "
+                          "install 'shiprl[onnx]'")
+
+from shiprl.onnx_export import export_onnx  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+LAYOUT = "x,y,theta,theta_dot"
+
+
+def run_folder(tmp_path: Path, algo: str, seed: int = 0) -> Path:
+    """A run folder holding a greedy policy of ``algo`` with random weights as policy.pt (an
+    untrained network's last layer is initialised near zero; these rates span the bound)."""
+    from shiprl.configs import compose_config
+    from shiprl.export import export_policy
+    from shiprl.trainer import make_learner
+    from shiprl.validation import ship_params
+
+    torch.manual_seed(seed)
+    cfg = compose_config([f"algo={algo}"])
+    params = ship_params(cfg)
+    run_dir = tmp_path / algo
+    run_dir.mkdir()
+    greedy = make_learner(cfg, params).greedy
+    with torch.no_grad():
+        for p in greedy.parameters():
+            p.copy_(0.3 * torch.randn_like(p))
+    export_policy(greedy, params.max_rate, run_dir / "policy.pt")
+    return run_dir
+
+
+def states(n: int, seed: int) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    low = torch.tensor([-50.0, -50.0, -math.pi, -0.4])
+    high = torch.tensor([1050.0, 1050.0, math.pi, 0.4])
+    return low + torch.rand(n, 4, generator=g) * (high - low)
+
+
+def ort_rates(path: Path, x: torch.Tensor) -> torch.Tensor:
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    return torch.from_numpy(session.run(["rate"], {"state": x.numpy()})[0])
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "naf", "sac", "td3"])
+def test_onnxruntime_matches_the_torchscript_policy(tmp_path, algo):
+    run_dir = run_folder(tmp_path, algo)
+    path = export_onnx(run_dir)
+    assert path == run_dir / "policy.onnx" and not list(run_dir.glob("*.tmp"))
+    policy = torch.jit.load(str(run_dir / "policy.pt"))
+    for n, seed in ((1, 0), (257, 1), (4096, 2)):  # any batch size
+        x = states(n, seed)
+        out = ort_rates(path, x)
+        assert out.shape == (n, 1) and out.dtype == torch.float32
+        torch.testing.assert_close(out, policy(x), rtol=0, atol=1e-5)
+        assert bool((out.abs() <= math.pi / 12 + 1e-6).all())
+    assert float(ort_rates(path, states(4096, 3)).std()) > 0.01  # not a constant function
+    model = onnx.load(str(path))
+    props = {p.key: p.value for p in model.metadata_props}
+    assert props["observation_layout"] == LAYOUT
+    assert float(props["max_rate"]) == pytest.approx(math.pi / 12)
+
+
+def test_the_command_writes_policy_onnx_and_names_a_missing_policy(tmp_path):
+    run_dir = run_folder(tmp_path, "naf")
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    command = [sys.executable, "-m", "shiprl.onnx_export"]
+    ok = subprocess.run([*command, str(run_dir)], cwd=ROOT, env=env, capture_output=True,
+                        text=True, timeout=300)
+    assert ok.returncode == 0, ok.stderr[-2000:]
+    assert ok.stdout.strip() == str(run_dir / "policy.onnx")
+    x = states(64, 4)
+    torch.testing.assert_close(ort_rates(run_dir / "policy.onnx", x),
+                               torch.jit.load(str(run_dir / "policy.pt"))(x), rtol=0, atol=1e-5)
+    missing = subprocess.run([*command, str(tmp_path / "nowhere")], cwd=ROOT, env=env,
+                             capture_output=True, text=True, timeout=300)
+    assert missing.returncode == 1 and "Traceback" not in missing.stderr
+    assert missing.stderr.strip() == (f"shiprl.onnx_export: {tmp_path / 'nowhere'}: "
+                                      "no such policy file (expected a run folder or a .pt file)")
+
+
+class LayoutPolicy(torch.nn.Module):
+    """A policy.pt that names its observation layout, as newer exports do."""
+
+    def __init__(self):
+        super().__init__()
+        self.observation_layout = ["x", "y", "theta", "theta_dot", "gate_x"]
+        self.max_rate = math.pi / 12
+        self.linear = torch.nn.Linear(5, 1)
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        return self.linear(state).clamp(-self.max_rate, self.max_rate)
+
+
+def test_the_layout_attribute_of_the_torchscript_file_goes_into_the_metadata(tmp_path):
+    pt = tmp_path / "layout.pt"
+    torch.jit.script(LayoutPolicy()).save(str(pt))
+    path = export_onnx(pt)
+    assert path == tmp_path / "layout.onnx"
+    props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    assert props["observation_layout"] == "x,y,theta,theta_dot,gate_x"
+    x = torch.randn(32, 5)
+    torch.testing.assert_close(ort_rates(path, x), torch.jit.load(str(pt))(x), rtol=0, atol=1e-5)
