@@ -183,9 +183,13 @@ def env_section(args: argparse.Namespace) -> None:
 
 
 # ----------------------------------------------------------------------------- learning
-def _learning_setup(algo: str):
-    """The pipeline's learner, replay buffer (50k transitions from random-action rollouts),
-    Adam and soft update, at the paper's sizes and batch 256."""
+BATCH = 256
+SB3_MISSING = "not installed (pip install .[bench])"
+
+
+def _learning_setup(algo: str, overrides: tuple[str, ...] = ()):
+    """The pipeline's learner, replay buffer (51,200 transitions from random-action
+    rollouts), Adam and soft update, at the paper's sizes and batch 256."""
     from hydra.utils import instantiate
     from torchrl.objectives import SoftUpdate
 
@@ -193,7 +197,7 @@ def _learning_setup(algo: str):
     from shiprl.trainer import make_env, make_learner
     from shiprl.validation import reward_params, ship_params
 
-    cfg = compose_config([f"algo={algo}", "env.num_ships=256"])
+    cfg = compose_config([f"algo={algo}", "env.num_ships=256", *overrides])
     params = ship_params(cfg)
     torch.manual_seed(0)
     env = make_env(cfg, params, reward_params(cfg))
@@ -204,8 +208,12 @@ def _learning_setup(algo: str):
     return learner, buffer, optimizer, SoftUpdate(learner.loss, tau=cfg.algo.tau), cfg
 
 
-def pipeline_update_runner(algo: str, updates: int) -> Callable[[], int]:
+def eager_update_runner(algo: str, updates: int) -> Callable[[], int]:
+    """The update as the pipeline ran it before :mod:`shiprl.compile`: TorchRL's loss
+    module, the optimiser config's Adam (torch's for-loop Adam on the CPU) and TorchRL's
+    ``SoftUpdate`` (one ``lerp_`` per tensor)."""
     learner, buffer, optimizer, target_update, cfg = _learning_setup(algo)
+    learner._fused = None  # DDPG: TorchRL's DDPGLoss, not the fused losses
     clip = cfg.algo.clip_grad_norm
 
     params = [p for g in optimizer.param_groups for p in g["params"]]
@@ -215,7 +223,7 @@ def pipeline_update_runner(algo: str, updates: int) -> Callable[[], int]:
         nonlocal count
         for _ in range(updates):
             count += 1  # the learner's own schedule (TD3: actor and targets every 2nd step)
-            losses = learner.compute_losses(buffer.sample())
+            losses = learner.loss(buffer.sample())
             applied = learner.applied_losses(count)
             sum(v for k, v in losses.items()
                 if k.startswith("loss") and (applied is None or k in applied)).backward()
@@ -230,7 +238,30 @@ def pipeline_update_runner(algo: str, updates: int) -> Callable[[], int]:
     return run
 
 
-def plain_ddpg_runner(updates: int, batch: int = 256) -> Callable[[], int]:
+def pipeline_update_runner(algo: str, updates: int, compile_cfg=None,
+                           overrides: tuple[str, ...] = ("optimizer.fused=true",)
+                           ) -> Callable[[], int]:
+    """The update as the trainer runs it now: :class:`shiprl.compile.UpdateStep` (the
+    learner's losses, DDPG's fused; the guard's one host check; foreach soft update) with
+    fused Adam, on a replay sample per step."""
+    from shiprl.compile import make_update
+
+    learner, buffer, optimizer, target_update, cfg = _learning_setup(algo, overrides)
+    update = make_update(learner, optimizer, target_update, compile_cfg,
+                         clip_norm=cfg.algo.clip_grad_norm)
+    count = 0
+
+    def run() -> int:
+        nonlocal count
+        for _ in range(updates):
+            count += 1
+            update(buffer.sample(), count)
+        return updates
+
+    return run
+
+
+def plain_ddpg_runner(updates: int, batch: int = BATCH) -> Callable[[], int]:
     """The same DDPG update written as plain PyTorch (no tensordict, no TorchRL)."""
     import copy
 
@@ -269,29 +300,181 @@ def plain_ddpg_runner(updates: int, batch: int = 256) -> Callable[[], int]:
     return run
 
 
+def sb3_update_runner(kind: str, updates: int, batch: int = BATCH,
+                      size: int = 51_200) -> Callable[[], int] | None:
+    """Stable-Baselines3's DDPG or TD3 (``kind``) at the paper's sizes (actor 200, 200;
+    critic 400, 300), timed as ``model.train(gradient_steps=updates, batch_size=batch)`` on
+    a replay buffer filled with ``size`` transitions of the ship environment (random
+    actions); None when stable-baselines3 is not installed."""
+    try:
+        import gymnasium as gym
+        import stable_baselines3 as sb3
+        from stable_baselines3.common.logger import configure
+    except ImportError:
+        return None
+    params = ShipParams()
+    env = ShipSteeringEnv(num_ships=256, init="random", params=params, seed=0)
+    data = env.rollout(size // 256, break_when_any_done=False).reshape(-1)
+    obs_dim = data["observation"].shape[-1]
+
+    class Spaces(gym.Env):  # the spaces SB3 builds its networks from; never stepped
+        observation_space = gym.spaces.Box(-1e4, 1e4, (obs_dim,), dtype="float32")
+        action_space = gym.spaces.Box(-params.max_rate, params.max_rate, (1,),
+                                      dtype="float32")
+
+    cls = {"ddpg": sb3.DDPG, "td3": sb3.TD3}[kind]
+    model = cls("MlpPolicy", Spaces(), buffer_size=size, learning_starts=0, batch_size=batch,
+                policy_kwargs={"net_arch": {"pi": [200, 200], "qf": [400, 300]}},
+                device="cpu", seed=0, verbose=0)
+    model.set_logger(configure(None, []))
+    rb = model.replay_buffer
+    n = data.numel()
+    rb.observations[:n, 0] = data["observation"].numpy()
+    rb.next_observations[:n, 0] = data["next", "observation"].numpy()
+    rb.actions[:n, 0] = (data["action"] / params.max_rate).numpy()  # SB3 stores [-1, 1]
+    rb.rewards[:n, 0] = data["next", "reward"].squeeze(-1).numpy()
+    rb.dones[:n, 0] = data["next", "terminated"].squeeze(-1).numpy()
+    rb.pos, rb.full = 0, True
+
+    def run() -> int:
+        model.train(gradient_steps=updates, batch_size=batch)
+        return updates
+
+    return run
+
+
+# ----------------------------------------------------------------------------- FLOP bound
+def _linear_gemms(batch: int, layers: list[tuple[int, int]], forward: bool = True,
+                  weight_grad: bool = False, input_grad: tuple[bool, ...] = ()) -> list:
+    """The matrix products of a stack of ``nn.Linear`` layers (in, out) at ``batch``:
+    ("fwd", B, K, N) for y = x W^T, ("dx", B, N, K) for dx = dy W, ("dw", N, B, K) for
+    dW = dy^T x. ``input_grad[i]``: whether layer i's input needs a gradient."""
+    out = []
+    for i, (k, n) in enumerate(layers):
+        if forward:
+            out.append(("fwd", batch, k, n))
+        if weight_grad:
+            out.append(("dw", n, batch, k))
+        if i < len(input_grad) and input_grad[i]:
+            out.append(("dx", batch, n, k))
+    return out
+
+
+def ddpg_update_gemms(batch: int = BATCH, features: int = 8, actor=(200, 200),
+                      critic=(400, 300)) -> list[tuple[str, int, int, int]]:
+    """Every matrix product of one DDPG update as TorchRL's ``DDPGLoss`` computes it:
+    critic on (s, a), target actor and target critic on s', actor on s, critic on (s, mu(s));
+    the backward passes of the value loss (critic weights) and of the actor loss (through
+    the critic's inputs, into the actor's weights)."""
+    a_layers = [(features, actor[0]), (actor[0], actor[1]), (actor[1], 1)]
+    c_layers = [(features, critic[0]), (critic[0] + 1, critic[1]), (critic[1], 1)]
+    gemms = []
+    gemms += _linear_gemms(batch, c_layers)  # Q(s, a)
+    gemms += _linear_gemms(batch, a_layers)  # mu'(s')
+    gemms += _linear_gemms(batch, c_layers)  # Q'(s', mu'(s'))
+    gemms += _linear_gemms(batch, a_layers)  # mu(s)
+    gemms += _linear_gemms(batch, c_layers)  # Q(s, mu(s))
+    # value loss backward: critic weights, inputs of layers 2 and 3
+    gemms += _linear_gemms(batch, c_layers, False, True, (False, True, True))
+    # actor loss backward: through the critic's layers 3 and 2 (detached weights), then the
+    # actor's weights and the inputs of its layers 2 and 3
+    gemms += _linear_gemms(batch, c_layers, False, False, (False, True, True))
+    gemms += _linear_gemms(batch, a_layers, False, True, (False, True, True))
+    return gemms
+
+
+def gemm_seconds(kind: str, m: int, k: int, n: int, repeats: int = 7,
+                 calls: int = 20) -> float:
+    """Median seconds of one torch sgemm of the shape and layout the update uses:
+    ``addmm(b, x, W.t())`` (fwd), ``mm(dy, W)`` (dx), ``mm(dy.t(), x)`` (dw)."""
+    g = torch.Generator().manual_seed(0)
+    if kind == "fwd":  # x [m, k], W [n, k]
+        x, w, b = torch.randn(m, k, generator=g), torch.randn(n, k, generator=g), torch.randn(n)
+
+        def op():
+            return torch.addmm(b, x, w.t())
+    elif kind == "dx":  # dy [m, k] @ W [k, n]
+        dy, w = torch.randn(m, k, generator=g), torch.randn(k, n, generator=g)
+
+        def op():
+            return torch.mm(dy, w)
+    else:  # dw: dy^T [m, k] (dy [k, m]) @ x [k, n]
+        dy, x = torch.randn(k, m, generator=g), torch.randn(k, n, generator=g)
+
+        def op():
+            return torch.mm(dy.t(), x)
+    for _ in range(3):
+        op()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(calls):
+            op()
+        times.append((time.perf_counter() - start) / calls)
+    return statistics.median(times)
+
+
+def flop_bound(gemms) -> tuple[float, float, float]:
+    """(FLOPs of one update, measured sgemm GFLOP/s over its products, updates/s bound)."""
+    seconds: dict[tuple, float] = {}
+    for gemm in gemms:
+        if gemm not in seconds:
+            seconds[gemm] = gemm_seconds(*gemm)
+    total = sum(seconds[g] for g in gemms)
+    flops = sum(2 * m * k * n for _, m, k, n in gemms)
+    return flops, flops / total / 1e9, 1.0 / total
+
+
 @section("optim")
 def optim_section(args: argparse.Namespace) -> None:
     """Optimisation steps per second at the paper's sizes (batch 256): replay sampling,
-    loss, backward, Adam and the soft target update, for 1 and 2 torch threads."""
+    loss, backward, Adam and the soft target update; the pipeline's learners, its DDPG as
+    run before (eager), plain PyTorch and Stable-Baselines3, round-robin in one process, for
+    each thread count; and the FLOP bound of the DDPG update measured on this machine."""
     steps = 50
-    print(f"## optim: optimisation steps/s (batch 256, paper sizes), median of "
-          f"{args.repeats} repeats of {steps} steps")
-    rows = []
-    before = torch.get_num_threads()
-    runners = {
+    print(f"## optim: optimisation steps/s (batch {BATCH}, paper sizes), median of "
+          f"{args.repeats} repeats of {steps} steps, round-robin in one process")
+    runners: dict[str, Callable[[], int] | None] = {
         "DDPG (pipeline)": pipeline_update_runner("ddpg", steps),
-        "NAF (pipeline)": pipeline_update_runner("naf", steps),
+        "DDPG (before)": eager_update_runner("ddpg", steps),
+        "SB3 DDPG": sb3_update_runner("ddpg", steps),
         "TD3 (pipeline)": pipeline_update_runner("td3", steps),
+        "SB3 TD3": sb3_update_runner("td3", steps),
+        "NAF (pipeline)": pipeline_update_runner("naf", steps),
         "SAC (pipeline)": pipeline_update_runner("sac", steps),
         "DDPG (plain PyTorch)": plain_ddpg_runner(steps),
     }
+    present = {k: v for k, v in runners.items() if v is not None}
+    before = torch.get_num_threads()
+    gemms = ddpg_update_gemms()
+    table: dict[int, dict[str, float]] = {}
+    bounds: dict[int, tuple[float, float, float]] = {}
     for threads in args.optim_threads:
         torch.set_num_threads(threads)
-        rates = median_rates(runners, args.repeats)
-        ratio = rates["DDPG (pipeline)"] / rates["DDPG (plain PyTorch)"]
-        rows.append([str(threads)] + [f"{rates[k]:.0f}" for k in runners] + [f"{ratio:.2f}"])
+        table[threads] = median_rates(present, args.repeats)
+        bounds[threads] = flop_bound(gemms)
     torch.set_num_threads(before)
-    print_table(["threads", *runners, "pipeline/plain DDPG"], rows)
+    header = ["", *(f"{t} thread{'s' if t > 1 else ''}" for t in args.optim_threads)]
+    rows = []
+    for name in runners:
+        rows.append([name] + [SB3_MISSING if name not in present else
+                              f"{table[t][name]:.0f}" for t in args.optim_threads])
+    for name, base in (("DDPG pipeline / SB3 DDPG", "SB3 DDPG"),
+                       ("DDPG pipeline / before", "DDPG (before)"),
+                       ("TD3 pipeline / SB3 TD3", "SB3 TD3")):
+        rows.append([name] + ["-" if base not in present else
+                              f"{table[t][name.split()[0] + ' (pipeline)'] / table[t][base]:.2f}"
+                              for t in args.optim_threads])
+    rows.append(["sgemm GFLOP/s (DDPG update's shapes)"]
+                + [f"{bounds[t][1]:.1f}" for t in args.optim_threads])
+    rows.append([f"FLOP bound, DDPG ({bounds[args.optim_threads[0]][0] / 1e6:.0f} MFLOP)"]
+                + [f"{bounds[t][2]:.0f}" for t in args.optim_threads])
+    rows.append(["DDPG pipeline / FLOP bound"]
+                + [f"{table[t]['DDPG (pipeline)'] / bounds[t][2]:.0%}"
+                   for t in args.optim_threads])
+    print_table(header, rows)
+    print("\nDDPG (pipeline) computes its two losses with one critic pass on the replay states "
+          "(shiprl.algorithms.fused), fewer FLOPs than the bound's DDPGLoss update counts.")
     print()
 
 

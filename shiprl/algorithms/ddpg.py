@@ -7,7 +7,10 @@ from torchrl.modules import ValueOperator
 from torchrl.objectives import DDPGLoss
 
 from shiprl.algorithms.base import Algorithm
+from shiprl.algorithms.fused import fused_ddpg_losses
 from shiprl.models import DDPGActor, DDPGCritic
+
+_UNSET = object()
 
 
 class DDPG(Algorithm):
@@ -24,16 +27,31 @@ class DDPG(Algorithm):
         algo = self.cfg
         actor = DDPGActor(self.params, tuple(algo.actor_hidden), algo.features,
                           algo.actor_final_init)
+        self.actor_net = actor
         return actor, TensorDictModule(actor, in_keys=["observation"], out_keys=["action"])
 
     def _critic(self) -> ValueOperator:
         algo = self.cfg
         critic = DDPGCritic(self.params, tuple(algo.critic_hidden), algo.features,
                             algo.critic_final_init)
+        self.critic_net = critic
         return ValueOperator(critic, in_keys=["observation", "action"])
 
     def _make_loss(self):
         return DDPGLoss(self.policy, self._critic(), delay_actor=True, delay_value=True)
+
+    def compute_losses(self, batch):
+        """``DDPGLoss``'s losses; by default (``algo.fused_loss``, true when absent) computed
+        by :class:`shiprl.algorithms.fused.FusedDDPGLosses`, which shares the critic's work
+        between the two losses (same values and gradients). TD3 and SAC use their losses."""
+        fused = self.__dict__.get("_fused", _UNSET)
+        if fused is _UNSET:
+            fused = None
+            if self.cfg.get("fused_loss", True):
+                fused = fused_ddpg_losses(self.loss, getattr(self, "actor_net", None),
+                                          getattr(self, "critic_net", None), self.cfg.gamma)
+            self._fused = fused
+        return self.loss(batch) if fused is None else fused(batch)
 
     def param_groups(self):
         return [

@@ -1,0 +1,123 @@
+"""DDPG's losses as one function of the networks' tensors: TorchRL's ``DDPGLoss`` (TD(0)
+target, squared error, mean reduction) without its per-call tensordict work, and with the
+forward work the two losses share computed once.
+
+``DDPGLoss`` runs the critic twice on the replay states: on (s, a) for the value loss and on
+(s, mu(s)) with detached critic parameters for the actor loss. With the paper's critic
+(:class:`shiprl.models.DDPGCritic`: the action enters at the second layer), both calls share
+the state features, the first layer and the state part of the second layer,
+``h1 @ W2[:, :-1].T``; the actor's path only adds ``mu(s) / max_rate * W2[:, -1]``. So the
+fused losses run one critic pass on the replay states instead of two, and the actor loss
+back-propagates through a rank-one term instead of the critic's 401 x 300 layer. The values
+and gradients are those of ``DDPGLoss`` up to float rounding (tests/test_compile.py checks
+both on a fixed batch).
+
+The parameters are the loss module's own tensors (the optimiser's parameters and the soft
+update's targets), read once; nothing is copied.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torch.nn import functional as F
+
+from shiprl.models import DDPGActor, DDPGCritic
+
+__all__ = ["FusedDDPGLosses", "fused_ddpg_losses"]
+
+ACTOR_KEYS = ("body.0.weight", "body.0.bias", "body.2.weight", "body.2.bias", "head.weight",
+              "head.bias")
+CRITIC_KEYS = ("first.weight", "first.bias", "second.weight", "second.bias", "head.weight",
+               "head.bias")
+
+
+def _tensors(params, names) -> list[torch.Tensor]:
+    return [params.get(("module", *name.split("."))) for name in names]
+
+
+def _actor(features: torch.Tensor, w: list[torch.Tensor], max_rate: float) -> torch.Tensor:
+    h = torch.relu(F.linear(features, w[0], w[1]))
+    h = torch.relu(F.linear(h, w[2], w[3]))
+    return max_rate * torch.tanh(F.linear(h, w[4], w[5]))
+
+
+def _critic(features: torch.Tensor, action: torch.Tensor, w: list[torch.Tensor],
+            max_rate: float) -> torch.Tensor:
+    h = torch.relu(F.linear(features, w[0], w[1]))
+    h = torch.relu(F.linear(torch.cat((h, action / max_rate), -1), w[2], w[3]))
+    return F.linear(h, w[4], w[5])
+
+
+class FusedDDPGLosses:
+    """``losses(batch)`` -> the TensorDict ``DDPGLoss`` returns (``loss_actor``,
+    ``loss_value``, ``pred_value``, ``target_value``, their maxima and ``td_error``).
+
+    Args:
+        loss: the learner's ``DDPGLoss`` (its parameters and targets are used in place).
+        actor, critic: the :class:`DDPGActor` and :class:`DDPGCritic` inside it.
+        gamma: the discount of the TD(0) target.
+    """
+
+    def __init__(self, loss, actor: DDPGActor, critic: DDPGCritic, gamma: float):
+        self.gamma = float(gamma)
+        self.max_rate = float(critic.max_rate)
+        self.actor_features, self.critic_features = actor.features, critic.features
+        self.same_features = actor.features.kind == critic.features.kind
+        self.actor = _tensors(loss.actor_network_params, ACTOR_KEYS)
+        self.critic = _tensors(loss.value_network_params, CRITIC_KEYS)
+        self.target_actor = _tensors(loss.target_actor_network_params, ACTOR_KEYS)
+        self.target_critic = _tensors(loss.target_value_network_params, CRITIC_KEYS)
+
+    def _features(self, state: torch.Tensor):
+        actor = self.actor_features(state)
+        return actor, actor if self.same_features else self.critic_features(state)
+
+    def __call__(self, batch: TensorDictBase) -> TensorDict:
+        m = self.max_rate
+        state, action = batch.get("observation"), batch.get("action")
+        reward = batch.get(("next", "reward"))
+        terminated = batch.get(("next", "terminated"))
+        f_actor, f_critic = self._features(state)
+        with torch.no_grad():
+            next_actor, next_critic = self._features(batch.get(("next", "observation")))
+            next_q = _critic(next_critic, _actor(next_actor, self.target_actor, m),
+                             self.target_critic, m)
+            target = (reward + self.gamma * (~terminated).to(reward.dtype) * next_q).squeeze(-1)
+        w1, b1, w2, b2, w3, b3 = self.critic
+        h1 = torch.relu(F.linear(f_critic, w1, b1))
+        # the state part of the second layer, shared by Q(s, a) and Q(s, mu(s))
+        state_part = F.linear(h1, w2[:, :-1])
+        action_weight = w2[:, -1]
+        h2 = torch.relu(state_part + b2 + (action / m) * action_weight)
+        pred = F.linear(h2, w3, b3).squeeze(-1)
+        loss_value = F.mse_loss(pred, target)
+        mu = _actor(f_actor, self.actor, m)
+        h2_mu = torch.relu(state_part.detach() + b2.detach() + (mu / m) * action_weight.detach())
+        loss_actor = -F.linear(h2_mu, w3.detach(), b3.detach()).mean()
+        with torch.no_grad():
+            pred_d = pred.detach()
+            td_error = (pred_d - target).pow(2)
+        return TensorDict(
+            {"loss_actor": loss_actor, "loss_value": loss_value, "pred_value": pred_d,
+             "pred_value_max": pred_d.max(), "target_value": target,
+             "target_value_max": target.max(), "td_error": td_error},
+            batch_size=[],
+        )
+
+
+def fused_ddpg_losses(loss, actor, critic, gamma: float) -> FusedDDPGLosses | None:
+    """The fused losses of a ``DDPGLoss`` with the paper's networks, or None when the loss or
+    networks are of another kind (then ``DDPGLoss`` itself computes the losses)."""
+    from torchrl.objectives import DDPGLoss
+    from torchrl.objectives.value import TD0Estimator
+
+    if type(loss) is not DDPGLoss or not isinstance(loss.value_estimator, TD0Estimator):
+        return None
+    if type(actor) is not DDPGActor or type(critic) is not DDPGCritic:
+        return None
+    if loss.loss_function != "l2" or loss.reduction != "mean":
+        return None
+    if len(actor.body) != 4 or critic.second.in_features != critic.first.out_features + 1:
+        return None
+    return FusedDDPGLosses(loss, actor, critic, gamma)

@@ -1,0 +1,267 @@
+"""The optimisation step as one function, optionally compiled: ``compile.*`` options.
+
+:class:`UpdateStep` runs one whole update of a learner: its losses on a replay batch, the
+backward pass of the loss terms the learner applies at this step (TD3's delayed actor), the
+gradient norm (and clipping), the optimiser step and, when the learner asks for it, the soft
+target update as one ``torch._foreach_lerp_`` over all target tensors
+(:class:`ForeachSoftUpdate`). It is split in two functions with one host check between them,
+so that a step whose loss or gradient norm is NaN or Inf is refused before it is applied:
+
+- ``forward_backward(batch)``: losses, backward, gradient norm, and the finite flag;
+- ``apply()``: optimiser step, ``zero_grad`` and the soft update (or none of the latter).
+
+With ``compile.enabled`` both are wrapped by ``torch.compile`` (``compile.mode``), as TorchRL's
+sota-implementations do with their ``update`` functions; with ``compile.cudagraphs`` (CUDA
+only) by ``tensordict.nn.CudaGraphModule`` as well. :func:`compile_policy` does the same for
+the collector's policy. The optimiser itself is chosen by the ``optimizer`` group of the
+config (TorchRL's ``AdamConfig`` has ``fused`` and ``foreach``); :func:`adam_kind` says which
+implementation an Adam runs.
+
+The config keys (proposed for ``conf/config.yaml``, defaults in :data:`COMPILE_DEFAULTS`)::
+
+    compile:
+      enabled: false     # torch.compile the update (loss, backward, Adam, soft update) and policy
+      mode: null         # torch.compile mode: null (default) | reduce-overhead | max-autotune
+      cudagraphs: false  # CUDA only: tensordict.nn.CudaGraphModule around the compiled update
+      policy: true       # with enabled: compile the collector's policy too
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+__all__ = [
+    "COMPILE_DEFAULTS",
+    "CompileOptions",
+    "ForeachSoftUpdate",
+    "UpdateStep",
+    "adam_kind",
+    "compile_policy",
+    "make_update",
+]
+
+COMPILE_DEFAULTS = {"enabled": False, "mode": None, "cudagraphs": False, "policy": True}
+COMPILE_MODES = (None, "default", "reduce-overhead", "max-autotune",
+                 "max-autotune-no-cudagraphs")
+
+
+@dataclass(frozen=True)
+class CompileOptions:
+    """The ``compile`` section: see the module docstring. ``from_config`` accepts None, a
+    mapping (a dict or an OmegaConf ``DictConfig``) or an instance, and fills missing keys
+    with :data:`COMPILE_DEFAULTS`."""
+
+    enabled: bool = COMPILE_DEFAULTS["enabled"]
+    mode: str | None = COMPILE_DEFAULTS["mode"]
+    cudagraphs: bool = COMPILE_DEFAULTS["cudagraphs"]
+    policy: bool = COMPILE_DEFAULTS["policy"]
+
+    def __post_init__(self) -> None:
+        if self.mode not in COMPILE_MODES:
+            raise ValueError(f"compile.mode={self.mode!r} is invalid: expected one of "
+                             f"{COMPILE_MODES}")
+        for key in ("enabled", "cudagraphs", "policy"):
+            if not isinstance(getattr(self, key), bool):
+                raise ValueError(f"compile.{key}={getattr(self, key)!r} is invalid: "
+                                 "expected true or false")
+
+    @classmethod
+    def from_config(cls, cfg=None) -> CompileOptions:
+        if cfg is None:
+            return cls()
+        if isinstance(cfg, cls):
+            return cfg
+        if not isinstance(cfg, Mapping) and not hasattr(cfg, "keys"):
+            raise ValueError(f"compile={cfg!r} is invalid: expected a mapping of "
+                             f"{sorted(COMPILE_DEFAULTS)}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(cfg.keys()) - known)
+        if unknown:
+            raise ValueError(f"compile has unknown keys {unknown}: expected {sorted(known)}")
+        return cls(**{k: cfg[k] for k in cfg.keys()})
+
+    def check_device(self, device: torch.device | str) -> None:
+        """CUDA graphs need CUDA: refuse them, with one line, on any other device."""
+        device = torch.device(device)
+        if self.cudagraphs and device.type != "cuda":
+            raise ValueError(
+                f"compile.cudagraphs=true is invalid on device {device}: CUDA graphs need a "
+                "CUDA device (set compile.cudagraphs=false, or device=cuda)"
+            )
+
+
+def adam_kind(optimizer: torch.optim.Optimizer) -> str:
+    """Which Adam implementation runs: "fused", "foreach" or "for-loop" (torch's default
+    on the CPU)."""
+    group = optimizer.param_groups[0]
+    if group.get("fused"):
+        return "fused"
+    if group.get("foreach"):
+        return "foreach"
+    if group.get("foreach") is None and all(
+        p.is_cuda for g in optimizer.param_groups for p in g["params"]
+    ):
+        return "foreach"  # torch's default on CUDA
+    return "for-loop"
+
+
+class ForeachSoftUpdate:
+    """TorchRL's ``SoftUpdate`` rule, target <- target + tau (source - target), as one
+    ``torch._foreach_lerp_`` over all target tensors instead of one ``lerp_`` per tensor of
+    a tensordict. Built from a ``SoftUpdate`` (which has already copied the sources into the
+    targets); the tensors are gathered once, and loading a state dict keeps them (in place)."""
+
+    def __init__(self, updater):
+        self.updater = updater
+        self.weight = 1.0 - float(updater.eps)
+        sources, targets = [], []
+        for key, source in updater._sources.items(True, True):
+            key = key if isinstance(key, tuple) else (key,)
+            sources.append(source.data)
+            targets.append(updater._targets.get(("target_" + key[0], *key[1:])).data)
+        self.sources, self.targets = sources, targets
+
+    @torch.no_grad()
+    def step(self) -> None:
+        torch._foreach_lerp_(self.targets, self.sources, self.weight)
+
+
+def _loss_keys(losses: TensorDictBase, applied) -> list[str]:
+    return [k for k in losses.keys() if k.startswith("loss") and (applied is None or k in applied)]
+
+
+class UpdateStep:
+    """One optimisation step of ``algorithm`` (see the module docstring).
+
+    Args:
+        algorithm: a :class:`shiprl.algorithms.Algorithm` (its losses and schedule).
+        optimizer: the optimiser over ``algorithm.param_groups()``.
+        target_update: TorchRL ``SoftUpdate`` of the loss's targets (None: no target update).
+        clip_norm: clip the gradients' global norm to this (None: no clipping; the norm is
+            computed all the same, for the guard and the log).
+        options: :class:`CompileOptions` (or a mapping of its keys).
+
+    Calling ``step(batch, optim_step)`` returns the detached losses with ``grad_norm``, or
+    raises :class:`shiprl.hooks.NonFiniteLossError` before applying a non-finite step.
+    """
+
+    def __init__(self, algorithm, optimizer: torch.optim.Optimizer, target_update=None,
+                 clip_norm: float | None = None, options=None):
+        self.algorithm, self.optimizer = algorithm, optimizer
+        self.options = CompileOptions.from_config(options)
+        self.params = [p for g in optimizer.param_groups for p in g["params"]]
+        self.clip_norm = clip_norm
+        self.target_update = None if target_update is None else ForeachSoftUpdate(target_update)
+        device = self.params[0].device
+        self.options.check_device(device)
+        self._forward_backward: dict = {}
+        self._apply: dict = {}
+
+    # ------------------------------------------------------------------ the two halves
+    def _make_forward_backward(self, applied) -> Callable:
+        algorithm, params, clip = self.algorithm, self.params, self.clip_norm
+
+        def forward_backward(batch: TensorDictBase):
+            losses = algorithm.compute_losses(batch)
+            total = sum(losses.get(k) for k in _loss_keys(losses, applied))
+            total.backward()
+            grads = [p.grad for p in params if p.grad is not None]
+            if clip is not None:
+                grad_norm = torch.nn.utils.clip_grad_norm_(params, clip, foreach=True)
+            else:
+                grad_norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+            losses = losses.detach()
+            losses.set("grad_norm", grad_norm.detach())
+            return losses, torch.isfinite(total.detach()) & torch.isfinite(grad_norm)
+
+        return self._wrap(forward_backward)
+
+    def _make_apply(self, update_targets: bool) -> Callable:
+        optimizer, target = self.optimizer, self.target_update
+        soft = target is not None and update_targets
+
+        def apply() -> None:
+            optimizer.step()
+            optimizer.zero_grad(set_to_none=True)
+            if soft:
+                target.step()
+
+        return self._wrap(apply)
+
+    def _wrap(self, fn: Callable) -> Callable:
+        if not self.options.enabled:
+            return fn
+        fn = torch.compile(fn, mode=self.options.mode)
+        if self.options.cudagraphs:
+            from tensordict.nn import CudaGraphModule
+
+            fn = CudaGraphModule(fn, warmup=5)
+        return fn
+
+    # ------------------------------------------------------------------ one step
+    def forward_backward(self, batch: TensorDictBase, optim_step: int):
+        applied = self.algorithm.applied_losses(optim_step)
+        key = None if applied is None else tuple(applied)
+        fn = self._forward_backward.get(key)
+        if fn is None:
+            fn = self._forward_backward[key] = self._make_forward_backward(key)
+        return fn(batch)
+
+    def apply(self, optim_step: int) -> None:
+        update_targets = bool(self.algorithm.updates_targets(optim_step))
+        fn = self._apply.get(update_targets)
+        if fn is None:
+            fn = self._apply[update_targets] = self._make_apply(update_targets)
+        fn()
+
+    def step(self, batch: TensorDictBase, optim_step: int, where: str = "") -> TensorDictBase:
+        """One whole update; ``where`` (e.g. "(frame 1024)") goes into a refusal's message."""
+        losses, finite = self.forward_backward(batch, optim_step)
+        if not bool(finite):  # the one host check of a step: refuse before applying
+            self.optimizer.zero_grad(set_to_none=True)
+            raise self._non_finite(losses, optim_step, where)
+        self.apply(optim_step)
+        return losses
+
+    __call__ = step
+
+    def _non_finite(self, losses: TensorDictBase, optim_step: int, where: str):
+        from shiprl.hooks import NonFiniteLossError
+
+        suffix = f" {where}" if where else ""
+        for key in _loss_keys(losses, None):
+            value = losses.get(key)
+            if not bool(torch.isfinite(value).all()):
+                return NonFiniteLossError(
+                    f"{key}={float(value)} at optimisation step {optim_step}{suffix}: "
+                    "training stopped before applying it; try a smaller learning rate or "
+                    "algo.clip_grad_norm")
+        grad_norm = float(losses.get("grad_norm"))
+        if math.isfinite(grad_norm):  # a loss term this step does not apply
+            grad_norm = math.nan
+        return NonFiniteLossError(f"gradient norm={grad_norm} at optimisation step "
+                                  f"{optim_step}{suffix}: training stopped before applying it")
+
+
+def make_update(algorithm, optimizer: torch.optim.Optimizer, target_update=None,
+                compile_cfg=None, clip_norm: float | None = None) -> UpdateStep:
+    """The update of ``algorithm`` as :class:`UpdateStep` (the trainer's wiring)."""
+    return UpdateStep(algorithm, optimizer, target_update, clip_norm, compile_cfg)
+
+
+def compile_policy(policy, compile_cfg=None):
+    """The collector's policy, compiled when ``compile.enabled`` and ``compile.policy``
+    (TensorDict modules compile as they are; the exploration's annealing stays a buffer)."""
+    options = CompileOptions.from_config(compile_cfg)
+    if not (options.enabled and options.policy):
+        return policy
+    return torch.compile(policy, mode=options.mode)
+
+
+def empty_losses() -> TensorDict:
+    return TensorDict({}, [])

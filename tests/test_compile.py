@@ -1,0 +1,176 @@
+"""The fast update path: fused DDPG losses, UpdateStep (eager and compiled), the foreach soft
+update, the compile options. No timing is asserted here (see ``make bench``)."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import torch
+from torchrl.objectives import SoftUpdate
+
+from shiprl.algorithms import ALGORITHMS
+from shiprl.algorithms.fused import FusedDDPGLosses
+from shiprl.compile import CompileOptions, ForeachSoftUpdate, UpdateStep, adam_kind
+from shiprl.configs import compose_config
+from shiprl.envs import ShipSteeringEnv
+from shiprl.hooks import NonFiniteLossError
+from shiprl.validation import ship_params
+
+
+def _setup(algo: str, seed: int = 0):
+    cfg = compose_config([f"algo={algo}"])
+    params = ship_params(cfg)
+    torch.manual_seed(seed)
+    learner = ALGORITHMS[algo](cfg.algo, cfg.exploration, params)
+    env = ShipSteeringEnv(num_ships=64, init="random", params=params, seed=seed)
+    batch = env.rollout(4, break_when_any_done=False).reshape(-1)  # 256 transitions
+    return cfg, learner, batch
+
+
+def _params(learner):
+    return [p for g in learner.param_groups() for p in g["params"]]
+
+
+def test_fused_ddpg_losses_match_ddpgloss_values_and_gradients():
+    _, learner, batch = _setup("ddpg")
+    assert isinstance(learner._fused if "_fused" in learner.__dict__ else
+                      (learner.compute_losses(batch), learner._fused)[1], FusedDDPGLosses)
+    params = _params(learner)
+    reference = learner.loss(batch.clone())
+    (reference["loss_actor"] + reference["loss_value"]).backward()
+    expected = [p.grad.clone() for p in params]
+    for p in params:
+        p.grad = None
+    fused = learner.compute_losses(batch.clone())
+    (fused["loss_actor"] + fused["loss_value"]).backward()
+    assert set(fused.keys()) == set(reference.keys())
+    for key in reference.keys():
+        torch.testing.assert_close(fused[key], reference[key], rtol=1e-5, atol=1e-6)
+    for p, grad in zip(params, expected, strict=True):
+        torch.testing.assert_close(p.grad, grad, rtol=1e-4, atol=1e-7)
+
+
+def test_fused_ddpg_losses_bootstrap_only_non_terminal_states():
+    _, learner, batch = _setup("ddpg")
+    batch[("next", "terminated")][:128] = True
+    reference = learner.loss(batch.clone())
+    fused = learner.compute_losses(batch.clone())
+    torch.testing.assert_close(fused["target_value"], reference["target_value"])
+    torch.testing.assert_close(fused["target_value"][:128],
+                               batch[("next", "reward")][:128].squeeze(-1))
+
+
+def test_other_learners_keep_their_torchrl_losses():
+    for algo in ("td3", "sac", "naf"):
+        _, learner, batch = _setup(algo)
+        learner.compute_losses(batch)
+        assert learner.__dict__.get("_fused") is None
+
+
+def test_foreach_soft_update_matches_torchrl_soft_update():
+    _, learner, _ = _setup("ddpg")
+    ref_loss = copy.deepcopy(learner.loss)
+    ours, theirs = SoftUpdate(learner.loss, tau=0.1), SoftUpdate(ref_loss, tau=0.1)
+    fast = ForeachSoftUpdate(ours)
+    with torch.no_grad():
+        for loss in (learner.loss, ref_loss):
+            for p in loss.parameters():
+                p.add_(1.0)
+    fast.step()
+    theirs.step()
+    for a, b in zip(learner.loss.target_value_network_params.values(True, True),
+                    ref_loss.target_value_network_params.values(True, True), strict=True):
+        torch.testing.assert_close(a, b)
+
+
+def _update_step(cfg, learner, compile_cfg=None, fused: bool = True):
+    optimizer = torch.optim.Adam(learner.param_groups(), eps=1e-8, fused=fused)
+    return UpdateStep(learner, optimizer, SoftUpdate(learner.loss, tau=cfg.algo.tau),
+                      cfg.algo.clip_grad_norm, compile_cfg), optimizer
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3", "naf", "sac"])
+def test_update_step_equals_the_eager_loop(algo):
+    """UpdateStep (the learner's losses, DDPG's fused, backward, foreach soft update) gives the
+    losses and parameters of the loop the pipeline ran before (TorchRL's losses and
+    SoftUpdate), with the same Adam (fused Adam rounds differently)."""
+    cfg, learner, batch = _setup(algo)
+    twin = copy.deepcopy(learner)
+    twin._fused = None
+    step, _ = _update_step(cfg, learner, fused=False)
+    optimizer = torch.optim.Adam(twin.param_groups(), eps=1e-8)
+    soft = SoftUpdate(twin.loss, tau=cfg.algo.tau)
+    for i in range(1, 5):
+        torch.manual_seed(i)
+        losses = step(batch, i)
+        torch.manual_seed(i)
+        reference = twin.loss(batch.clone())
+        applied = twin.applied_losses(i)
+        sum(v for k, v in reference.items()
+            if k.startswith("loss") and (applied is None or k in applied)).backward()
+        if cfg.algo.clip_grad_norm is not None:
+            torch.nn.utils.clip_grad_norm_(_params(twin), cfg.algo.clip_grad_norm)
+        optimizer.step()
+        optimizer.zero_grad()
+        if twin.updates_targets(i):
+            soft.step()
+        for key in reference.keys():
+            if key.startswith("loss"):
+                torch.testing.assert_close(losses[key], reference[key].detach(),
+                                           rtol=1e-4, atol=1e-6)
+        assert torch.isfinite(losses["grad_norm"])
+    for a, b in zip(learner.loss.state_dict().values(), twin.loss.state_dict().values(),
+                    strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_update_step_refuses_a_non_finite_step_before_applying_it():
+    cfg, learner, batch = _setup("ddpg")
+    step, _ = _update_step(cfg, learner)
+    before = {k: v.clone() for k, v in learner.loss.state_dict().items()}
+    batch[("next", "reward")][0] = float("nan")
+    with pytest.raises(NonFiniteLossError, match="loss_value=nan at optimisation step 3"):
+        step(batch, 3, "(frame 10)")
+    for key, value in learner.loss.state_dict().items():
+        torch.testing.assert_close(value, before[key], equal_nan=True)
+    assert all(p.grad is None for p in _params(learner))
+
+
+def test_compile_options():
+    assert CompileOptions.from_config(None) == CompileOptions()
+    assert CompileOptions.from_config({"enabled": True}).enabled
+    with pytest.raises(ValueError, match="unknown keys"):
+        CompileOptions.from_config({"enable": True})
+    with pytest.raises(ValueError, match="compile.mode='fast' is invalid"):
+        CompileOptions(mode="fast")
+    with pytest.raises(ValueError, match="cudagraphs=true is invalid on device cpu"):
+        CompileOptions(cudagraphs=True).check_device("cpu")
+    cfg, learner, _ = _setup("ddpg")
+    with pytest.raises(ValueError, match="CUDA graphs need a CUDA device"):
+        _update_step(cfg, learner, {"cudagraphs": True})
+
+
+def test_adam_kind():
+    w = [torch.nn.Parameter(torch.zeros(2))]
+    assert adam_kind(torch.optim.Adam(w)) == "for-loop"
+    assert adam_kind(torch.optim.Adam(w, foreach=True)) == "foreach"
+    assert adam_kind(torch.optim.Adam(w, fused=True)) == "fused"
+
+
+@pytest.mark.slow
+def test_compiled_update_gives_the_eager_losses():
+    """torch.compile of the whole update (losses, backward, Adam, soft update): the same
+    losses and parameters as the eager UpdateStep on a fixed batch, over steps that apply
+    the update (so the compiled optimiser and soft update are checked too)."""
+    cfg, learner, batch = _setup("ddpg")
+    twin = copy.deepcopy(learner)
+    compiled, _ = _update_step(cfg, learner, {"enabled": True})
+    eager, _ = _update_step(cfg, twin)
+    for i in range(1, 4):
+        got, want = compiled(batch, i), eager(batch, i)
+        for key in ("loss_actor", "loss_value", "grad_norm"):
+            torch.testing.assert_close(got[key], want[key], rtol=1e-4, atol=1e-6)
+    for a, b in zip(learner.loss.state_dict().values(), twin.loss.state_dict().values(),
+                    strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
