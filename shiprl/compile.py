@@ -213,7 +213,8 @@ class UpdateStep:
         return fn(batch)
 
     def apply(self, optim_step: int) -> None:
-        update_targets = bool(self.algorithm.updates_targets(optim_step))
+        update_targets = (self.target_update is not None
+                          and bool(self.algorithm.updates_targets(optim_step)))
         fn = self._apply.get(update_targets)
         if fn is None:
             fn = self._apply[update_targets] = self._make_apply(update_targets)

@@ -18,6 +18,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.trainers import DefaultOptimizationStepper, Trainer, TrainerHookBase
 
+from shiprl.compile import CompileOptions, ForeachSoftUpdate, make_update
 from shiprl.rollout import rollout, summarize
 
 EPISODE_COLUMNS = ["episode", "frames", "return", "length", "success", "out_of_bounds",
@@ -174,8 +175,9 @@ class GreedyEvaluator(TrainerHookBase):
     def __init__(self, policy, starts: torch.Tensor, params, reward, run_dir: Path,
                  every_frames: int, recorder: EpisodeRecorder, clock: RunClock,
                  target: float = 0.97, stop_at: float | None = None,
-                 patience: int | None = None):
+                 patience: int | None = None, seed: int = 0):
         self.policy, self.starts, self.params, self.reward = policy, starts, params, reward
+        self.seed = seed  # what the validation episodes draw (random courses)
         self.every_frames = every_frames
         self.recorder, self.clock = recorder, clock
         self.target, self.stop_at, self.patience = target, stop_at, patience
@@ -203,7 +205,8 @@ class GreedyEvaluator(TrainerHookBase):
 
     def evaluate(self, frames: int) -> dict:
         self.last_frames = frames
-        summary = summarize(rollout(self.policy, self.starts, self.params, self.reward))
+        summary = summarize(rollout(self.policy, self.starts, self.params, self.reward,
+                                    seed=self.seed))
         episodes, wall = self.recorder.episodes, self.clock.elapsed()
         self.table.append([[frames, episodes, wall] + [summary[k] for k in EVAL_COLUMNS[3:]]])
         self.rows += 1
@@ -338,46 +341,43 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
 
     The algorithm computes the losses and says which of them this step back-propagates
     (TD3's delayed actor); every term is still returned, so the logged means stay complete.
+    The step runs as :class:`shiprl.compile.UpdateStep` (built at the first step, over the
+    trainer's optimiser): losses, backward, gradient norm (clipped with the trainer's
+    ``clip_norm``), one host check of the loss and the norm, the optimiser step, and, when a
+    ``target_update`` (TorchRL ``SoftUpdate``) is given, the soft update the algorithm asks
+    for, as one foreach operation (register no :class:`TargetUpdater` then).
+    ``compile_cfg``: the ``compile`` options (:class:`shiprl.compile.CompileOptions`).
     """
 
-    def __init__(self, algorithm):
+    def __init__(self, algorithm, target_update=None, compile_cfg=None):
         super().__init__()
-        self.algorithm = algorithm
+        self.algorithm, self.target_update = algorithm, target_update
+        self.options = CompileOptions.from_config(compile_cfg)
+        self._update = None
+        self._optimizer = None
+
+    def update_step(self, trainer: Trainer):
+        """The :class:`shiprl.compile.UpdateStep` over ``trainer.optimizer``."""
+        if self._update is None or self._optimizer is not trainer.optimizer:
+            clip = trainer.clip_norm if trainer.clip_grad_norm else None
+            self._update = make_update(self.algorithm, trainer.optimizer, self.target_update,
+                                       self.options, clip_norm=clip)
+            self._optimizer = trainer.optimizer
+        return self._update
 
     def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
-        losses = self.algorithm.compute_losses(sub_batch)
-        for key, value in losses.items():
-            if key.startswith("loss") and not bool(torch.isfinite(value).all()):
-                raise NonFiniteLossError(
-                    f"{key}={float(value)} at optimisation step {trainer._optim_count} "
-                    f"(frame {trainer.collected_frames}): training stopped before applying "
-                    "it; try a smaller learning rate or algo.clip_grad_norm"
-                )
-        applied = self.algorithm.applied_losses(trainer._optim_count)
-        items = [v for k, v in losses.items()
-                 if k.startswith("loss") and (applied is None or k in applied)]
-        sum(items).backward()
-        grad_norm = self._compute_and_clip_grad_norm(
-            trainer.optimizer, trainer.clip_grad_norm, trainer.clip_norm
-        )
-        if not math.isfinite(grad_norm):
-            trainer.optimizer.zero_grad()
-            raise NonFiniteLossError(
-                f"gradient norm={grad_norm} at optimisation step {trainer._optim_count} "
-                f"(frame {trainer.collected_frames}): training stopped before applying it"
-            )
-        losses["grad_norm"] = torch.tensor(grad_norm)
-        trainer.optimizer.step()
-        trainer.optimizer.zero_grad()
-        return losses.detach()
+        return self.update_step(trainer).step(sub_batch, trainer._optim_count,
+                                              f"(frame {trainer.collected_frames})")
 
 
 class TargetUpdater(StatelessHook):
     """The soft target update after each optimisation step the algorithm asks it for
-    (TorchRL's ``TargetNetUpdaterHook.register`` would attach it once per batch)."""
+    (TorchRL's ``TargetNetUpdaterHook.register`` would attach it once per batch), as one
+    ``torch._foreach_lerp_`` over the targets (:class:`shiprl.compile.ForeachSoftUpdate`)."""
 
     def __init__(self, updater, algorithm):
         self.updater, self.algorithm = updater, algorithm
+        self.foreach = ForeachSoftUpdate(updater)
 
     def register(self, trainer: Trainer, name: str = "target_updater") -> None:
         self.trainer = trainer
@@ -385,4 +385,4 @@ class TargetUpdater(StatelessHook):
 
     def __call__(self) -> None:
         if self.algorithm.updates_targets(self.trainer._optim_count):
-            self.updater.step()
+            self.foreach.step()
