@@ -19,6 +19,7 @@ from hydra.errors import InstantiationException
 from omegaconf import DictConfig
 
 import shiprl.configs  # noqa: F401  (registers the structured configs)
+from shiprl.objective import objective
 from shiprl.validation import ConfigError, validate_config
 
 log = logging.getLogger("shiprl")
@@ -63,7 +64,8 @@ def train(cfg: DictConfig) -> float:
         summary["eval_starts"], summary["episodes"], summary["frames"], summary["wall_time_s"],
         run_dir,
     )
-    return summary["success_rate"]
+    # what a sweeper (hydra/sweeper=tune) maximises: validation only, never the test starts
+    return objective(summary)
 
 
 def main() -> None:

@@ -1,10 +1,11 @@
-# SLURM through Hydra's submitit launcher (pip install "shiprl[slurm]"); shiprl.cluster.
+# SLURM through Hydra's submitit launcher (pip install "shiprl[slurm]");
+# hydra_plugins/shiprl_plugins/slurm_launcher.py.
 # Each job of a sweep is one SLURM task of a job array, with one CPU per torch thread and a
-# time limit computed from its training length. Keys from updates_per_second on are submitit's
+# time limit computed from its training length. The keys after overhead_min are submitit's
 # (hydra_submitit_launcher's SlurmQueueConf, sbatch's options):
 #   python -m shiprl -m hydra/launcher=slurm hydra.launcher.partition=<partition> seed=0,1,2
-_target_: shiprl.cluster.SlurmLauncher
-timeout_min: null            # time limit per job, minutes; null = ceil(total_frames * updates_per_frame / updates_per_second / 60) + overhead_min for the sweep's longest job
+_target_: hydra_plugins.shiprl_plugins.slurm_launcher.SlurmLauncher
+timeout_min: null            # time limit per job, minutes; null = ceil(total_frames * updates_per_frame / updates_per_second / 60 + overhead_min) of the sweep's longest job
 updates_per_second: 25       # optimisation steps per second assumed for the limit (half SAC's ~50/s, the slowest learner, on one shared core)
 overhead_min: 10             # minutes added to the limit for start-up, validations, the final test and figures
 submitit_folder: ${hydra.sweep.dir}/.submitit/%j  # submitit's job scripts, pickles and logs (%j: the SLURM job id)
