@@ -34,7 +34,15 @@ test-fast: install  ## the suite without the slow learning tests
 lint: install
 	$(BIN)/ruff check .
 
-bench: install  ## environment and optimisation throughput, printed as tables
+# The bench extra brings stable-baselines3 (its DDPG and TD3 are timed beside the pipeline's);
+# the installed torch is pinned in the same pip call, so that pip keeps it.
+BENCH_STAMP := $(VENV)/.installed-bench
+$(BENCH_STAMP): pyproject.toml $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[bench]" \
+		"torch==$$($(BIN)/python -c 'import torch; print(torch.__version__)')"
+	touch $(BENCH_STAMP)
+
+bench: $(BENCH_STAMP)  ## environment and optimisation throughput (and SB3's), printed as tables
 	$(BIN)/python -m shiprl.bench $(ARGS)
 
 sweep: install  ## the results sweep: 4 learners x 2 inits x 5 seeds, two jobs at a time
