@@ -25,7 +25,17 @@ $(STAMP): pyproject.toml
 train: install  ## the main job: NAF from random starts (see conf/config.yaml); ARGS=... overrides
 	$(BIN)/python -m shiprl $(ARGS)
 
-test: install  ## the whole suite, learning tests included
+# The optional integrations the suite tests too (README, "Beyond one machine"): the cluster
+# launchers, the Optuna search and the ONNX export. The installed torch is pinned in the same
+# pip call, so that pip keeps it; `make train` and the default path need none of them.
+TEST_EXTRAS ?= slurm,ray,tune,onnx
+TEST_STAMP  := $(VENV)/.installed-test
+$(TEST_STAMP): pyproject.toml $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[dev,$(TEST_EXTRAS)]" \
+		"torch==$$($(BIN)/python -c 'import torch; print(torch.__version__)')"
+	touch $(TEST_STAMP)
+
+test: $(TEST_STAMP)  ## the whole suite, learning tests and the optional integrations included
 	$(BIN)/python -m pytest $(ARGS)
 
 test-fast: install  ## the suite without the slow learning tests
