@@ -11,7 +11,7 @@ SWEEP      ?= outputs/multirun/paper_sweep
 BIN        := $(VENV)/bin
 STAMP      := $(VENV)/.installed
 
-.PHONY: install train test test-fast lint bench sweep figures report docs clean
+.PHONY: install train test test-fast test-lowest lint bench sweep figures report docs clean
 
 install: $(STAMP)
 
@@ -40,6 +40,17 @@ test: $(TEST_STAMP)  ## the whole suite, learning tests and the optional integra
 
 test-fast: install  ## the suite without the slow learning tests
 	$(BIN)/python -m pytest -m "not slow" $(ARGS)
+
+# The oldest releases pyproject.toml admits: every direct dependency pinned at its floor
+# (tools/lowest_constraints.py), in a virtual environment of its own, then the fast suite.
+LOWEST_VENV ?= .venv-lowest
+test-lowest:  ## the fast suite against the lowest declared dependency versions
+	test -x $(LOWEST_VENV)/bin/python || $(PYTHON) -m venv $(LOWEST_VENV)
+	$(LOWEST_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(LOWEST_VENV)/bin/python tools/lowest_constraints.py pyproject.toml dev > $(LOWEST_VENV)/constraints.txt
+	$(LOWEST_VENV)/bin/python -m pip install --quiet -c $(LOWEST_VENV)/constraints.txt -e ".[dev]"
+	$(LOWEST_VENV)/bin/python -m pip list | grep -iE '^(torch|torchrl|tensordict|gymnasium|hydra|numpy|scipy|matplotlib|tqdm) '
+	$(LOWEST_VENV)/bin/python -m pytest -m "not slow" -p no:cacheprovider $(ARGS)
 
 lint: install
 	$(BIN)/ruff check .
