@@ -13,14 +13,31 @@ Section ``env``: environment frames per second (one frame = one ship-step) for N
 - ``bare``: the same equations as plain tensor code, :func:`shiprl.envs.dynamics.transition`
   in a loop with the same random actions as the ``env.step`` loop;
 
-each the median over ``--repeats`` timed repeats after one warm-up (the repeats of the four
-go round-robin, so that all see the same machine load), and ``step/bare``, the ratio of the
-time per step of ``env.step`` to that of ``bare``.
+- ``step, compiled transition``: the ``env.step`` loop with the transition compiled by
+  ``torch.compile`` (:func:`shiprl.compile.compiled_transition`, swapped in from outside);
+- ``step, compiled _step``: the ``env.step`` loop with the environment's whole ``_step``
+  compiled (the transition, the reward and the output tensordict);
+- ``compiled transition``: ``bare`` with the compiled transition;
+
+each the median over ``--repeats`` timed repeats after one warm-up (which compiles; the
+repeats go round-robin, so that all see the same machine load), and ``step/bare``, the ratio
+of the time per step of ``env.step`` to that of ``bare``. Above N = 65536 (default sizes end
+at 1,048,576) rollout and Collector are left out and T is 10.
+
+Section ``optim``: optimisation steps per second (batch 256, the paper's sizes) of the
+pipeline's learners, of its DDPG update as it ran before :mod:`shiprl.compile`, of a plain
+PyTorch DDPG loop and of Stable-Baselines3's DDPG and TD3 (``pip install .[bench]``), all
+round-robin in one process, for each ``--optim-threads``; and the FLOP bound: torch sgemm
+timed at every matrix product of the DDPG update (forward and backward, batch 256) gives the
+measured GFLOP/s, and the update's FLOP count divided by it the updates/s bound.
+
+Section ``train``: end-to-end training throughput of each learner.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import platform
 import statistics
 import time
@@ -32,7 +49,8 @@ from shiprl.envs.dynamics import ShipParams, transition
 from shiprl.envs.ship_env import ShipSteeringEnv
 
 SECTIONS: dict[str, Callable[[argparse.Namespace], None]] = {}
-DEFAULT_SIZES = (1, 16, 1024, 65536)
+DEFAULT_SIZES = (1, 16, 1024, 65536, 1 << 20)
+MAX_COLLECTED = 65536  # the largest N whose rollout and Collector batch are timed
 
 
 def section(name: str):
@@ -46,7 +64,10 @@ def section(name: str):
 
 
 def steps_for(n: int, frames: int = 1 << 19, low: int = 50, high: int = 1000) -> int:
-    """How many steps T to time for N ships: about ``frames`` ship-steps, within [low, high]."""
+    """How many steps T to time for N ships: about ``frames`` ship-steps, within [low, high]
+    (10 steps at most above 2**16 ships, where one step is already a million frames)."""
+    if n > MAX_COLLECTED:
+        return 10
     return max(low, min(high, frames // n))
 
 
@@ -153,32 +174,97 @@ def collector_runner(n: int, steps: int, batches: int) -> tuple[Callable[[], int
     return run, collector
 
 
+def compiled_bare_runner(n: int, steps: int, transition_fn) -> Callable[[], int]:
+    """``bare`` with a compiled transition (:func:`shiprl.compile.compiled_transition`)."""
+    params = ShipParams()
+    generator = torch.Generator().manual_seed(0)
+    state = _env(n).reset()["observation"]
+
+    def run() -> int:
+        nonlocal state
+        for _ in range(steps):
+            state = transition_fn(state, _random_actions(n, params, generator),
+                                  params).next_state
+        return n * steps
+
+    return run
+
+
+def compiled_step_runner(n: int, steps: int, transition_fn=None) -> Callable[[], int]:
+    """The ``env.step`` loop with the environment's transition replaced by the compiled one
+    (``transition_fn``), or, when None, with the environment's whole ``_step`` compiled."""
+    from shiprl.compile import transition_replaced
+
+    env = _env(n)
+    if transition_fn is None:
+        env._step = torch.compile(env._step)
+    generator = torch.Generator().manual_seed(0)
+    td = env.reset()
+
+    def run() -> int:
+        nonlocal td
+        with (transition_replaced(transition_fn) if transition_fn is not None
+              else contextlib.nullcontext()):
+            for _ in range(steps):
+                td["action"] = _random_actions(n, env.params, generator)
+                td = env.step(td)["next"]
+        return n * steps
+
+    return run
+
+
+def _quiet_dynamo() -> None:
+    """torch.compile warns once per graph break (the transition's non-finite action check is
+    one, on purpose); keep the tables readable."""
+    import logging
+
+    logging.getLogger("torch._dynamo").setLevel(logging.ERROR)
+
+
 @section("env")
 def env_section(args: argparse.Namespace) -> None:
+    from shiprl.compile import compiled_transition
+
+    _quiet_dynamo()
     print("## env: frames/s (ship-steps per second), median of "
           f"{args.repeats} repeats, torch threads {torch.get_num_threads()}")
+    compiled = compiled_transition()
     rows = []
     for n in args.sizes:
         steps = steps_for(n)
-        collect, collector = collector_runner(n, steps, args.repeats + 1)
+        big = n > MAX_COLLECTED
+        collect = collector = None
+        if not big:
+            collect, collector = collector_runner(n, steps, args.repeats + 1)
+        runners = {"step": step_runner(n, steps)}
+        if not big:
+            runners.update(rollout=rollout_runner(n, steps), collector=collect)
+        start = time.perf_counter()
+        runners["compiled step"] = compiled_step_runner(n, steps, compiled)
+        runners["compiled _step"] = compiled_step_runner(n, steps)
+        runners["bare"] = bare_runner(n, steps)
+        runners["compiled bare"] = compiled_bare_runner(n, steps, compiled)
         try:
-            rate = median_rates(
-                {
-                    "step": step_runner(n, steps),
-                    "rollout": rollout_runner(n, steps),
-                    "collector": collect,
-                    "bare": bare_runner(n, steps),
-                },
-                args.repeats,
-            )
+            rate = median_rates(runners, args.repeats)
         finally:
-            collector.shutdown()
-        rows.append([str(n), str(steps), si(rate["step"]), si(rate["rollout"]),
-                     si(rate["collector"]), si(rate["bare"]), f"{rate['bare'] / rate['step']:.2f}"])
-        print(f"  N={n} done", flush=True)
+            if collector is not None:
+                collector.shutdown()
+        elapsed = time.perf_counter() - start
+
+        def cell(key, rate=rate):
+            return si(rate[key]) if key in rate else "-"
+
+        rows.append([str(n), str(steps), cell("step"), cell("rollout"), cell("collector"),
+                     f"{rate['collector'] / rate['step']:.0%}" if "collector" in rate else "-",
+                     cell("compiled step"), cell("compiled _step"), cell("bare"),
+                     cell("compiled bare"), f"{rate['bare'] / rate['step']:.2f}"])
+        print(f"  N={n} done ({elapsed:.0f} s with compiling)", flush=True)
     print()
-    print_table(["N", "T", "env.step", "env.rollout", "Collector", "bare transition",
-                 "step/bare time"], rows)
+    print_table(["N", "T", "env.step", "env.rollout", "Collector", "Collector/step",
+                 "step, compiled transition", "step, compiled _step", "bare transition",
+                 "compiled transition", "step/bare time"], rows)
+    print(f"\nRollout and Collector are left out above N = {MAX_COLLECTED} (their batch of "
+          "N x T frames would take gigabytes).")
     print()
 
 

@@ -29,11 +29,13 @@ The config keys (proposed for ``conf/config.yaml``, defaults in :data:`COMPILE_D
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, fields
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 
 __all__ = [
     "COMPILE_DEFAULTS",
@@ -42,7 +44,9 @@ __all__ = [
     "UpdateStep",
     "adam_kind",
     "compile_policy",
+    "compiled_transition",
     "make_update",
+    "transition_replaced",
 ]
 
 COMPILE_DEFAULTS = {"enabled": False, "mode": None, "cudagraphs": False, "policy": True}
@@ -264,5 +268,30 @@ def compile_policy(policy, compile_cfg=None):
     return torch.compile(policy, mode=options.mode)
 
 
-def empty_losses() -> TensorDict:
-    return TensorDict({}, [])
+# --------------------------------------------------------------------------- the environment
+def compiled_transition(mode: str | None = None, dynamic: bool | None = None):
+    """:func:`shiprl.envs.dynamics.transition` compiled by ``torch.compile``: the Euler step,
+    the gate and wall tests and the reward fused into a few loops over the ships (the
+    non-finite action check stays a host check, so it runs as two graphs)."""
+    from shiprl.envs import dynamics
+
+    return torch.compile(dynamics.transition, mode=mode, dynamic=dynamic)
+
+
+@contextmanager
+def transition_replaced(fn):
+    """Within the block, the environment modules of shiprl that call
+    :func:`shiprl.envs.dynamics.transition` by its imported name call ``fn`` instead (for the
+    benchmark; an ``env.compile`` option belongs in the environment itself)."""
+    from shiprl.envs import dynamics
+
+    patched = [m for name, m in list(sys.modules.items())
+               if name.startswith("shiprl.envs.") and name != "shiprl.envs.dynamics"
+               and getattr(m, "transition", None) is dynamics.transition]
+    for module in patched:
+        module.transition = fn
+    try:
+        yield patched
+    finally:
+        for module in patched:
+            module.transition = dynamics.transition

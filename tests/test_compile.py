@@ -10,7 +10,7 @@ import torch
 from torchrl.objectives import SoftUpdate
 
 from shiprl.algorithms import ALGORITHMS
-from shiprl.algorithms.fused import FusedDDPGLosses
+from shiprl.algorithms.fused import FusedDDPGLosses, FusedTD3Losses
 from shiprl.compile import CompileOptions, ForeachSoftUpdate, UpdateStep, adam_kind
 from shiprl.configs import compose_config
 from shiprl.envs import ShipSteeringEnv
@@ -32,18 +32,22 @@ def _params(learner):
     return [p for g in learner.param_groups() for p in g["params"]]
 
 
-def test_fused_ddpg_losses_match_ddpgloss_values_and_gradients():
-    _, learner, batch = _setup("ddpg")
-    assert isinstance(learner._fused if "_fused" in learner.__dict__ else
-                      (learner.compute_losses(batch), learner._fused)[1], FusedDDPGLosses)
+@pytest.mark.parametrize(("algo", "kind"), [("ddpg", FusedDDPGLosses),
+                                           ("td3", FusedTD3Losses)])
+def test_fused_losses_match_torchrl_values_and_gradients(algo, kind):
+    _, learner, batch = _setup(algo)
+    learner.compute_losses(batch.clone())
+    assert type(learner._fused) is kind
     params = _params(learner)
+    torch.manual_seed(1)  # TD3's target smoothing noise
     reference = learner.loss(batch.clone())
-    (reference["loss_actor"] + reference["loss_value"]).backward()
+    sum(v for k, v in reference.items() if k.startswith("loss")).backward()
     expected = [p.grad.clone() for p in params]
     for p in params:
         p.grad = None
+    torch.manual_seed(1)
     fused = learner.compute_losses(batch.clone())
-    (fused["loss_actor"] + fused["loss_value"]).backward()
+    sum(v for k, v in fused.items() if k.startswith("loss")).backward()
     assert set(fused.keys()) == set(reference.keys())
     for key in reference.keys():
         torch.testing.assert_close(fused[key], reference[key], rtol=1e-5, atol=1e-6)
@@ -62,7 +66,7 @@ def test_fused_ddpg_losses_bootstrap_only_non_terminal_states():
 
 
 def test_other_learners_keep_their_torchrl_losses():
-    for algo in ("td3", "sac", "naf"):
+    for algo in ("sac", "naf"):
         _, learner, batch = _setup(algo)
         learner.compute_losses(batch)
         assert learner.__dict__.get("_fused") is None

@@ -22,6 +22,8 @@ class DDPG(Algorithm):
     layer_keys = {"actor_hidden": None, "critic_hidden": 2}
     #: the loss's attribute holding the critic's (or critics') parameters
     critic_params = "value_network_params"
+    #: (loss, actor, critic, gamma) -> the fused losses of this learner's loss, or None
+    fuse = staticmethod(fused_ddpg_losses)
 
     def _make_policies(self):
         algo = self.cfg
@@ -41,15 +43,15 @@ class DDPG(Algorithm):
         return DDPGLoss(self.policy, self._critic(), delay_actor=True, delay_value=True)
 
     def compute_losses(self, batch):
-        """``DDPGLoss``'s losses; by default (``algo.fused_loss``, true when absent) computed
-        by :class:`shiprl.algorithms.fused.FusedDDPGLosses`, which shares the critic's work
-        between the two losses (same values and gradients). TD3 and SAC use their losses."""
+        """The loss module's losses; by default (``algo.fused_loss``, true when absent)
+        computed by :mod:`shiprl.algorithms.fused` (DDPG's and TD3's), which shares the
+        critic's work between the losses (same values and gradients). SAC uses its loss."""
         fused = self.__dict__.get("_fused", _UNSET)
         if fused is _UNSET:
             fused = None
-            if self.cfg.get("fused_loss", True):
-                fused = fused_ddpg_losses(self.loss, getattr(self, "actor_net", None),
-                                          getattr(self, "critic_net", None), self.cfg.gamma)
+            if self.fuse is not None and self.cfg.get("fused_loss", True):
+                fused = self.fuse(self.loss, getattr(self, "actor_net", None),
+                                  getattr(self, "critic_net", None), self.cfg.gamma)
             self._fused = fused
         return self.loss(batch) if fused is None else fused(batch)
 

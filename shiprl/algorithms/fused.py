@@ -12,6 +12,11 @@ back-propagates through a rank-one term instead of the critic's 401 x 300 layer.
 and gradients are those of ``DDPGLoss`` up to float rounding (tests/test_compile.py checks
 both on a fixed batch).
 
+:class:`FusedTD3Losses` does the same for TorchRL's ``TD3Loss`` with its twin critics (their
+parameters stacked, as ``TD3Loss`` keeps them, and run as batched products): ``TD3Loss`` runs
+both critics on (s, mu(s)) for an actor loss that uses the first; here that is the rank-one
+term on the shared state part too.
+
 The parameters are the loss module's own tensors (the optimiser's parameters and the soft
 update's targets), read once; nothing is copied.
 """
@@ -24,7 +29,7 @@ from torch.nn import functional as F
 
 from shiprl.models import DDPGActor, DDPGCritic
 
-__all__ = ["FusedDDPGLosses", "fused_ddpg_losses"]
+__all__ = ["FusedDDPGLosses", "FusedTD3Losses", "fused_ddpg_losses", "fused_td3_losses"]
 
 ACTOR_KEYS = ("body.0.weight", "body.0.bias", "body.2.weight", "body.2.bias", "head.weight",
               "head.bias")
@@ -110,14 +115,97 @@ def fused_ddpg_losses(loss, actor, critic, gamma: float) -> FusedDDPGLosses | No
     """The fused losses of a ``DDPGLoss`` with the paper's networks, or None when the loss or
     networks are of another kind (then ``DDPGLoss`` itself computes the losses)."""
     from torchrl.objectives import DDPGLoss
-    from torchrl.objectives.value import TD0Estimator
 
-    if type(loss) is not DDPGLoss or not isinstance(loss.value_estimator, TD0Estimator):
-        return None
-    if type(actor) is not DDPGActor or type(critic) is not DDPGCritic:
-        return None
-    if loss.loss_function != "l2" or loss.reduction != "mean":
-        return None
-    if len(actor.body) != 4 or critic.second.in_features != critic.first.out_features + 1:
+    if type(loss) is not DDPGLoss or not _paper_networks(loss, actor, critic):
         return None
     return FusedDDPGLosses(loss, actor, critic, gamma)
+
+
+def _paper_networks(loss, actor, critic) -> bool:
+    from torchrl.objectives.value import TD0Estimator
+
+    return (isinstance(loss.value_estimator, TD0Estimator)
+            and type(actor) is DDPGActor and type(critic) is DDPGCritic
+            and loss.loss_function == "l2" and loss.reduction == "mean"
+            and len(actor.body) == 4
+            and critic.second.in_features == critic.first.out_features + 1)
+
+
+def _twin_critic(features: torch.Tensor, action: torch.Tensor, w: list[torch.Tensor],
+                 max_rate: float) -> torch.Tensor:
+    """Both critics (parameters stacked on a leading dim) at once: [critics, B, 1]."""
+    x = features.expand(w[0].shape[0], *features.shape)
+    h = torch.relu(torch.baddbmm(w[1].unsqueeze(1), x, w[0].transpose(1, 2)))
+    xa = torch.cat((h, (action / max_rate).expand(h.shape[0], *action.shape)), -1)
+    h = torch.relu(torch.baddbmm(w[3].unsqueeze(1), xa, w[2].transpose(1, 2)))
+    return torch.baddbmm(w[5].unsqueeze(1), h, w[4].transpose(1, 2))
+
+
+class FusedTD3Losses(FusedDDPGLosses):
+    """``losses(batch)`` -> the TensorDict ``TD3Loss`` returns (``loss_actor``,
+    ``loss_qvalue``, ``state_action_value_actor``, ``next_state_value``, ``pred_value``,
+    ``target_value``; the replay priority ``TD3Loss`` writes into the batch is left out:
+    the replay is uniform). The target smoothing noise is drawn as ``TD3Loss`` draws
+    it (one ``randn_like`` of the action), so a seeded step gives the same values."""
+
+    def __init__(self, loss, actor: DDPGActor, critic: DDPGCritic, gamma: float):
+        self.gamma = float(gamma)
+        self.max_rate = float(critic.max_rate)
+        self.actor_features, self.critic_features = actor.features, critic.features
+        self.same_features = actor.features.kind == critic.features.kind
+        self.actor = _tensors(loss.actor_network_params, ACTOR_KEYS)
+        self.critic = _tensors(loss.qvalue_network_params, CRITIC_KEYS)
+        self.target_actor = _tensors(loss.target_actor_network_params, ACTOR_KEYS)
+        self.target_critic = _tensors(loss.target_qvalue_network_params, CRITIC_KEYS)
+        self.policy_noise, self.noise_clip = float(loss.policy_noise), float(loss.noise_clip)
+        self.min_action, self.max_action = loss.min_action, loss.max_action
+
+    def __call__(self, batch: TensorDictBase) -> TensorDict:
+        m = self.max_rate
+        state, action = batch.get("observation"), batch.get("action")
+        reward = batch.get(("next", "reward"))
+        terminated = batch.get(("next", "terminated"))
+        f_actor, f_critic = self._features(state)
+        mu = _actor(f_actor, self.actor, m)
+        noise = (torch.randn_like(action) * self.policy_noise).clamp(-self.noise_clip,
+                                                                       self.noise_clip)
+        with torch.no_grad():
+            next_actor, next_critic = self._features(batch.get(("next", "observation")))
+            next_action = (_actor(next_actor, self.target_actor, m) + noise).clamp(
+                self.min_action, self.max_action)
+            next_q = _twin_critic(next_critic, next_action, self.target_critic, m)
+            next_value = next_q.squeeze(-1).min(0)[0]
+            target = (reward.squeeze(-1)
+                      + self.gamma * (~terminated.squeeze(-1)).to(reward.dtype) * next_value)
+        w1, b1, w2, b2, w3, b3 = self.critic
+        x = f_critic.expand(w1.shape[0], *f_critic.shape)
+        h1 = torch.relu(torch.baddbmm(b1.unsqueeze(1), x, w1.transpose(1, 2)))
+        state_part = torch.bmm(h1, w2[:, :, :-1].transpose(1, 2))  # [critics, B, hidden]
+        action_weight = w2[:, :, -1].unsqueeze(1)  # [critics, 1, hidden]
+        h2 = torch.relu(state_part + b2.unsqueeze(1) + (action / m) * action_weight)
+        pred = torch.baddbmm(b3.unsqueeze(1), h2, w3.transpose(1, 2)).squeeze(-1)
+        loss_qvalue = (pred - target).pow(2).sum(0).mean()
+        h2_mu = torch.relu(state_part.detach() + b2.detach().unsqueeze(1)
+                           + (mu / m) * action_weight.detach())
+        q_mu = torch.baddbmm(b3.detach().unsqueeze(1), h2_mu,
+                             w3.detach().transpose(1, 2)).squeeze(-1)
+        loss_actor = -q_mu[0].mean()
+        pred_d = pred.detach()
+        return TensorDict(
+            {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue,
+             "state_action_value_actor": q_mu.detach(), "next_state_value": next_value,
+             "pred_value": pred_d, "target_value": target},
+            batch_size=[],
+        )
+
+
+def fused_td3_losses(loss, actor, critic, gamma: float) -> FusedTD3Losses | None:
+    """The fused losses of a ``TD3Loss`` with the paper's networks and two critics, or None
+    (then ``TD3Loss`` itself computes the losses)."""
+    from torchrl.objectives import TD3Loss
+
+    if type(loss) is not TD3Loss or not _paper_networks(loss, actor, critic):
+        return None
+    if loss.num_qvalue_nets != 2:
+        return None
+    return FusedTD3Losses(loss, actor, critic, gamma)

@@ -20,6 +20,7 @@ class SAC(DDPG):
     name = "sac"
     learning_rate_keys = ("actor_lr", "critic_lr", "alpha_lr")
     critic_params = "qvalue_network_params"
+    fuse = None  # SACLoss computes its losses
 
     def _make_policies(self):
         algo = self.cfg

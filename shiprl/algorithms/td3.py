@@ -6,6 +6,7 @@ from __future__ import annotations
 from torchrl.objectives import TD3Loss
 
 from shiprl.algorithms.ddpg import DDPG
+from shiprl.algorithms.fused import fused_td3_losses
 
 LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")  # the critic regression losses TorchRL offers
 
@@ -17,6 +18,7 @@ class TD3(DDPG):
 
     name = "td3"
     critic_params = "qvalue_network_params"
+    fuse = staticmethod(fused_td3_losses)
 
     def _make_loss(self):
         algo, max_rate = self.cfg, self.params.max_rate
