@@ -7,6 +7,7 @@ defaults:
   - optimizer: adam          # TorchRL's registered optimizer config (torch.optim.Adam)
   - logger: csv              # TorchRL logger: csv | tensorboard | wandb | ... (if installed)
   - _self_
+  - task: gate               # what to steer: gate | current | slalom | random_course  (conf/task/*.yaml)
   - algo: naf                # learner: naf | ddpg | td3 | sac  (conf/algo/*.yaml); NAF is the fastest to a good controller (README, Results)
   - init: random             # start states: fixed | random  (conf/init/*.yaml)
 
@@ -25,11 +26,21 @@ env:
     gate_start: [850.0, 900.0]  # one end of the gate segment (x, y), m
     gate_end: [950.0, 900.0]    # the other end of the gate segment, m
     max_rate: 0.2617993877991494  # bound on the desired turning rate |r|, rad/s (15 deg/s)
-    max_steps: 5000          # time limit in steps (a truncation, values bootstrap)
+    max_steps: 5000          # time limit in steps per gate of the course (a truncation, values bootstrap)
   reward:
     kind: paper              # "paper": exp(-(angle/pi)^2) per step; "time": -1 per step
-    success_bonus: 100.0     # added when the gate is passed; 1/(1-gamma) beats circling forever
+    success_bonus: 100.0     # added when a (course's) gate is passed; 1/(1-gamma) beats circling forever
     failure_penalty: 0.0     # subtracted when the ship leaves the field
+  current:                   # a water current drawn per episode (SPEC.md, "Beyond the paper"); set by the task group
+    max_speed: 0.0           # m/s: speed uniform in [0, max_speed], direction uniform; 0 = off (the paper's task)
+  course:                    # the gates to pass in order; set by the task group
+    name: paper              # paper (the one gate of env.params, not observed) | slalom | random | custom (gates below)
+    gates: []                # custom: [[ax, ay, bx, by], ...] in metres, passed in this order
+    num_gates: 3             # random: gates per course, drawn per episode
+    gate_length: 100.0       # random: length of each gate, m
+    min_spacing: 250.0       # random: least distance between consecutive gate centres, m
+    centre_low: 150.0        # random: gate centres uniform in [centre_low, centre_high]^2, m
+    centre_high: 850.0
 
 collector:
   frames_per_batch: 1024     # ship-steps collected between optimisation phases
@@ -86,6 +97,7 @@ hydra:
              python -m shiprl.resume RUN_DIR collector.total_frames=N     (continue a run)
 
       == Configuration groups ==
+      task: gate, current, slalom, random_course   what to steer (conf/task/)
       algo: ddpg, naf, sac, td3            the learner (conf/algo/)
       init: fixed, random                  the start states (conf/init/)
       optimizer: adam, adamw, ...          TorchRL's registered optimizer configs

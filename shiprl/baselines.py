@@ -22,6 +22,15 @@ evaluated and plotted wherever a learned ``policy.pt`` can. The pursuit controll
   less). The failures start close to a wall,
   heading out: the turning rate needs seconds to build up, so the ship leaves the field before
   it has turned.
+- ``cog_pursuit`` (course-over-ground pursuit, for a current): the same PD law on the error
+  of the heading whose *ground track* points at the gate centre. The current is estimated
+  from the observed ground velocity (u, v) of the last step and the heading it was sailed
+  with, ``theta - D theta_dot``: ``c = (u, v) - V (sin, cos)(theta - D theta_dot)``. The
+  heading h then solves ``V h + c`` parallel to the unit bearing d: h = sqrt(1 - s^2) d - c_perp
+  / V with s = |c_perp| / V (capped at 1: a cross current faster than the ship is met
+  head-on). Without a current it is ``pursuit``.
+
+With a course both steer at the target gate's centre, read from the observation.
 """
 
 from __future__ import annotations
@@ -33,17 +42,20 @@ from torch import nn
 
 from shiprl.envs.dynamics import ShipParams
 
-BASELINES = ("pursuit", "random")
+BASELINES = ("pursuit", "cog_pursuit", "random")
 TUNING_SEED = 777  # start states the pursuit gains are tuned on (not validation, not test)
 PURSUIT_KP = 2.0  # 1/s: turning rate per radian of bearing error
 PURSUIT_KD = 5.0  # dimensionless: damping on the current turning rate
 
 
 class PursuitController(nn.Module):
-    """PD pursuit of the gate centre on the bearing error, saturated at the rate bound."""
+    """PD pursuit of the (target) gate centre on the bearing error, saturated at the rate
+    bound; ``over_ground=True`` steers the ground track instead of the heading (the current
+    compensated, see the module's docstring)."""
 
     def __init__(
-        self, params: ShipParams | None = None, k_p: float = PURSUIT_KP, k_d: float = PURSUIT_KD
+        self, params: ShipParams | None = None, k_p: float = PURSUIT_KP, k_d: float = PURSUIT_KD,
+        over_ground: bool = False,
     ):
         super().__init__()
         params = params or ShipParams()
@@ -55,11 +67,38 @@ class PursuitController(nn.Module):
         self.max_rate = float(params.max_rate)
         self.gate_x = float(params.gate_centre[0])
         self.gate_y = float(params.gate_centre[1])
+        self.use_course = params.has_course
+        self.gates_at = 6 if params.has_current else 4  # where the target gate starts
+        self.over_ground = bool(over_ground) and params.has_current
+        self.speed = float(params.speed)
+        self.dt = float(params.dt)
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
+        x, y, theta = state[..., 0], state[..., 1], state[..., 2]
+        gate_x, gate_y = torch.full_like(x, self.gate_x), torch.full_like(y, self.gate_y)
+        if self.use_course:
+            at = self.gates_at
+            gate_x = 0.5 * (state[..., at] + state[..., at + 2])
+            gate_y = 0.5 * (state[..., at + 1] + state[..., at + 3])
         # Same as gate_bearing_error, written out so that the module is scriptable.
-        bearing = torch.atan2(self.gate_x - state[..., 0], self.gate_y - state[..., 1])
-        error = torch.remainder(bearing - state[..., 2] + math.pi, 2.0 * math.pi) - math.pi
+        dx, dy = gate_x - x, gate_y - y
+        bearing = torch.atan2(dx, dy)
+        wanted = bearing
+        if self.over_ground:
+            sailed = theta - self.dt * state[..., 3]  # the heading of the last step
+            cx = state[..., 4] - self.speed * torch.sin(sailed)
+            cy = state[..., 5] - self.speed * torch.cos(sailed)
+            norm = torch.sqrt(dx * dx + dy * dy).clamp(min=1e-6)
+            ux, uy = dx / norm, dy / norm
+            along = cx * ux + cy * uy
+            px, py = cx - along * ux, cy - along * uy  # the cross-track part of the current
+            s = (torch.sqrt(px * px + py * py) / self.speed).clamp(max=1.0)
+            keep = torch.sqrt(1.0 - s * s)
+            scale = torch.where(s > 0, s / (torch.sqrt(px * px + py * py) + 1e-12),
+                                torch.zeros_like(s))
+            hx, hy = keep * ux - scale * px, keep * uy - scale * py
+            wanted = torch.atan2(hx, hy)
+        error = torch.remainder(wanted - theta + math.pi, 2.0 * math.pi) - math.pi
         rate = self.k_p * error - self.k_d * state[..., 3]
         return rate.clamp(-self.max_rate, self.max_rate).unsqueeze(-1)
 
@@ -83,6 +122,8 @@ def make_baseline(name: str, params: ShipParams | None = None, seed: int = 0) ->
     """The baseline controller called ``name`` (one of :data:`BASELINES`)."""
     if name == "pursuit":
         return PursuitController(params)
+    if name == "cog_pursuit":
+        return PursuitController(params, over_ground=True)
     if name == "random":
         return RandomController(params, seed=seed)
     raise ValueError(f"baseline {name!r} is invalid: expected one of {BASELINES}")

@@ -47,12 +47,34 @@ class RewardConfig:
 
 
 @dataclass
+class CurrentConfig:
+    """Mirror of :class:`shiprl.envs.dynamics.CurrentParams`."""
+
+    max_speed: float = 0.0
+
+
+@dataclass
+class CourseConfig:
+    """Mirror of :class:`shiprl.envs.dynamics.CourseParams`."""
+
+    name: str = "paper"
+    gates: list[list[float]] = field(default_factory=list)
+    num_gates: int = 3
+    gate_length: float = 100.0
+    min_spacing: float = 250.0
+    centre_low: float = 150.0
+    centre_high: float = 850.0
+
+
+@dataclass
 class EnvConfig:
     init: str = "random"
     num_ships: int = 16
     num_envs: int = 1
     params: ShipParamsConfig = field(default_factory=ShipParamsConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    current: CurrentConfig = field(default_factory=CurrentConfig)
+    course: CourseConfig = field(default_factory=CourseConfig)
 
 
 @dataclass

@@ -31,16 +31,19 @@ import numpy as np
 import torch
 
 from shiprl.baselines import BASELINES, make_baseline
-from shiprl.envs.dynamics import ShipParams
+from shiprl.envs.dynamics import CourseParams, CurrentParams, ShipParams
 from shiprl.envs.rewards import RewardParams
-from shiprl.envs.ship_env import sample_starts
-from shiprl.rollout import RolloutResult, rollout, summarize
+from shiprl.envs.ship_env import ShipSteeringEnv, sample_starts
+from shiprl.envs.task import CURRENT_COLUMNS, observation_layout, sample_currents
+from shiprl.export import policy_layout
+from shiprl.rollout import RolloutResult, rollout, success_by_current, summarize
 from shiprl.validation import reward_params, ship_params
 
 BASELINE_PREFIX = "baseline:"
 START_KINDS = ("fixed", "random")
 EPISODE_COLUMNS = ("x", "y", "theta", "theta_dot", "outcome", "steps", "return")
 STATE_COLUMNS = EPISODE_COLUMNS[:4]
+COURSES = ("paper", "slalom", "random")
 
 
 @dataclass
@@ -69,11 +72,14 @@ def load_run_config(run_dir: str | Path):
 
 
 def load_policy(path: str | Path, params: ShipParams | None = None):
-    """Load an exported TorchScript policy and check it against the policy contract.
+    """Load an exported TorchScript policy and check it against the policy contract and the
+    task's observation layout.
 
     Raises ``FileNotFoundError`` if the file is missing and ``ValueError`` naming the file if it
-    is not TorchScript or does not map states ``[M, 4]`` to finite actions ``[M, 1]``.
+    is not TorchScript, records an observation layout other than the task's, or does not map
+    observations ``[M, D]`` to finite actions ``[M, 1]``.
     """
+    params = params or ShipParams()
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such policy file")
@@ -82,19 +88,28 @@ def load_policy(path: str | Path, params: ShipParams | None = None):
     except Exception as err:
         raise ValueError(f"{path}: not a TorchScript policy file ({err})") from err
     module.eval()
-    probe = sample_starts(3, "random", params or ShipParams(), torch.Generator().manual_seed(0))
+    layout, expected = policy_layout(module), list(observation_layout(params))
+    if layout != expected:
+        raise ValueError(
+            f"{path}: the policy observes [{', '.join(layout)}] but the task (current up "
+            f"to {params.current.max_speed} m/s, course {params.course.name}) gives "
+            f"[{', '.join(expected)}]"
+        )
+    probe = ShipSteeringEnv(3, init="random", params=params).reset()["observation"]
     try:
         with torch.no_grad():
             out = module(probe)
     except Exception as err:
         raise ValueError(
-            f"{path}: the policy fails on a state batch of shape [3, 4] (x, y, theta, "
-            f"theta_dot): {str(err).strip().splitlines()[-1] if str(err).strip() else err}"
+            f"{path}: the policy fails on an observation batch of shape [3, {len(expected)}] "
+            f"({', '.join(expected)}): "
+            f"{str(err).strip().splitlines()[-1] if str(err).strip() else err}"
         ) from err
     if not isinstance(out, torch.Tensor) or tuple(out.shape) != (3, 1):
         shape = tuple(out.shape) if isinstance(out, torch.Tensor) else type(out).__name__
         raise ValueError(
-            f"{path}: the policy maps states [3, 4] to {shape}: expected actions of shape [3, 1]"
+            f"{path}: the policy maps observations [3, {len(expected)}] to {shape}: expected "
+            "actions of shape [3, 1]"
         )
     if not bool(torch.isfinite(out).all()):
         raise ValueError(f"{path}: the policy returns non-finite actions {out.flatten().tolist()}")
@@ -123,11 +138,15 @@ def resolve_policy(spec: str) -> tuple[str, str]:
     raise FileNotFoundError(f"policy={spec!r}: no such file or folder; expected {allowed}")
 
 
-def load_controller(spec: str, seed: int = 0, max_steps: int | None = None) -> Controller:
+def load_controller(spec: str, seed: int = 0, max_steps: int | None = None,
+                    current_max_speed: float | None = None,
+                    course: str | None = None) -> Controller:
     """The controller named by ``policy=`` with the task (params, reward) of its run, if any.
 
     A ``policy.pt`` inside a run folder takes the task from that folder's config; a baseline or
-    a lone file gets the default task. ``max_steps`` overrides the time limit.
+    a lone file gets the default task. ``max_steps`` overrides the time limit,
+    ``current_max_speed`` and ``course`` (one of :data:`COURSES`) the task's current and
+    course; a policy whose observation layout does not match the task is refused.
     """
     kind, target = resolve_policy(spec)
     run_dir = None
@@ -139,6 +158,10 @@ def load_controller(spec: str, seed: int = 0, max_steps: int | None = None) -> C
     params, reward = ship_params(cfg), reward_params(cfg)
     if max_steps is not None:
         params = replace(params, max_steps=max_steps)
+    if current_max_speed is not None:
+        params = replace(params, current=CurrentParams(max_speed=float(current_max_speed)))
+    if course is not None:
+        params = replace(params, course=CourseParams(name=course))
     if kind == "baseline":
         return Controller(target, make_baseline(target, params, seed), spec, params, reward)
     path = Path(target) / "policy.pt" if kind == "run" else Path(target)
@@ -149,16 +172,25 @@ def load_controller(spec: str, seed: int = 0, max_steps: int | None = None) -> C
 def make_starts(
     spec: str, num_starts: int = 1000, start_seed: int = 12345, params: ShipParams | None = None
 ) -> torch.Tensor:
-    """Start states ``[N, 4]``: ``fixed`` (one state), ``random`` or the rows of a CSV file."""
+    """Start states ``[N, 4]``: ``fixed`` (one state), ``random`` or the rows of a CSV file.
+    With a current, random starts carry their current (``[N, 6]``, drawn with ``start_seed``
+    after the states), and so may a CSV's rows (``current_x, current_y`` columns)."""
     params = params or ShipParams()
     if spec == "fixed":
         return sample_starts(1, "fixed", params, None)
     if spec == "random":
         _check_count("num_starts", num_starts)
         gen = torch.Generator().manual_seed(int(start_seed))
-        return sample_starts(int(num_starts), "random", params, gen)
+        starts = sample_starts(int(num_starts), "random", params, gen)
+        if params.has_current:
+            starts = torch.cat((starts, sample_currents(int(num_starts), params, gen)), -1)
+        return starts
     check_starts_spec(spec)
-    return read_starts_csv(Path(spec), params)
+    starts = read_starts_csv(Path(spec), params)
+    if starts.shape[1] == 6 and not params.has_current:
+        raise ValueError(f"{spec}: rows carry a current, but the task has none "
+                         "(current_max_speed=0): drop the current columns or set it")
+    return starts
 
 
 def _check_count(name: str, value, minimum: int = 1) -> None:
@@ -195,7 +227,7 @@ def read_starts_csv(path: str | Path, params: ShipParams | None = None) -> torch
         raise FileNotFoundError(f"{path}: no such starts file")
     rows: list[list[float]] = []
     columns: list[int] | None = None
-    width = 4
+    width = None
     with path.open(newline="") as handle:
         for line_no, fields_ in enumerate(csv.reader(handle), start=1):
             cells = [c.strip() for c in fields_]
@@ -204,9 +236,12 @@ def read_starts_csv(path: str | Path, params: ShipParams | None = None) -> torch
             if columns is None and not rows and not _all_numbers(cells):
                 columns, width = _header_columns(path, line_no, cells), len(cells)
                 continue
+            if width is None and len(cells) in (4, 6):
+                width = len(cells)  # no header: four numbers, or six with the current
             if len(cells) != width:
                 raise ValueError(
-                    f"{path}:{line_no}: expected {width} values, got {len(cells)}: {fields_}"
+                    f"{path}:{line_no}: expected {width or 4} values, got {len(cells)}: "
+                    f"{fields_}"
                 )
             picked = [cells[i] for i in columns] if columns is not None else cells
             rows.append(_state_row(path, line_no, picked, params))
@@ -230,16 +265,26 @@ def _header_columns(path: Path, line_no: int, cells: list[str]) -> list[int]:
             f"{path}:{line_no}: header {cells} lacks the columns {missing}: expected "
             f"{','.join(STATE_COLUMNS)} (or rows of four numbers without a header)"
         )
-    return [cells.index(c) for c in STATE_COLUMNS]
+    names = STATE_COLUMNS + (CURRENT_COLUMNS if all(c in cells for c in CURRENT_COLUMNS)
+                             else ())
+    return [cells.index(c) for c in names]
 
 
 def _state_row(path: Path, line_no: int, cells: list[str], params: ShipParams) -> list[float]:
     try:
-        x, y, theta, theta_dot = (float(c) for c in cells)
+        x, y, theta, theta_dot, *current = (float(c) for c in cells)
     except ValueError:
         raise ValueError(
-            f"{path}:{line_no}: {cells} is not four numbers x,y,theta,theta_dot"
+            f"{path}:{line_no}: {cells} is not four numbers x,y,theta,theta_dot (then "
+            "current_x,current_y with a current)"
         ) from None
+    if current:
+        speed = math.hypot(*current)
+        if not math.isfinite(speed) or speed > params.current.max_speed + 1e-6:
+            raise ValueError(
+                f"{path}:{line_no}: current {current} is invalid: expected at most "
+                f"current_max_speed = {params.current.max_speed} m/s"
+            )
     size, bound = params.field_size, params.max_rate
     if not all(math.isfinite(v) for v in (x, y, theta, theta_dot)):
         raise ValueError(f"{path}:{line_no}: non-finite value in {cells}")
@@ -251,15 +296,17 @@ def _state_row(path: Path, line_no: int, cells: list[str], params: ShipParams) -
         raise ValueError(
             f"{path}:{line_no}: theta_dot={theta_dot} is outside [-{bound:.6f}, {bound:.6f}] rad/s"
         )
-    return [x, y, math.remainder(theta, 2 * math.pi), theta_dot]
+    return [x, y, math.remainder(theta, 2 * math.pi), theta_dot, *current]
 
 
 def write_starts_csv(path: str | Path, starts) -> Path:
-    """Write start states ``[N, 4]`` as a CSV with the header ``x,y,theta,theta_dot``."""
+    """Write start states ``[N, 4]`` as a CSV with the header ``x,y,theta,theta_dot`` (and
+    ``current_x,current_y`` for ``[N, 6]`` starts)."""
     path = Path(path)
+    starts = np.asarray(starts)
     with path.open("w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(STATE_COLUMNS)
+        writer.writerow(STATE_COLUMNS + (CURRENT_COLUMNS if starts.shape[1] == 6 else ()))
         writer.writerows([repr(float(v)) for v in row] for row in np.asarray(starts))
     return path
 
@@ -281,33 +328,43 @@ def one_cpu_thread():
 
 
 def evaluate(
-    controller, starts, params: ShipParams | None = None, reward: RewardParams | None = None
+    controller, starts, params: ShipParams | None = None, reward: RewardParams | None = None,
+    seed: int = 0,
 ) -> tuple[RolloutResult, dict]:
-    """Greedy rollout of ``controller`` from every start; the per-episode result and summary."""
+    """Greedy rollout of ``controller`` from every start; the per-episode result and summary
+    (``seed``: what the environment draws, e.g. random courses)."""
     with one_cpu_thread():
-        result = rollout(controller, starts, params, reward)
-    return result, summarize(result)
+        result = rollout(controller, starts, params, reward, seed=seed)
+    summary = summarize(result)
+    if (params or ShipParams()).has_current:
+        summary["success_by_current"] = success_by_current(result)
+    return result, summary
 
 
 def starts_for(controller: Controller, starts: torch.Tensor, spec: str, num_starts: int):
     """The random controller is stochastic: from the single fixed start it runs ``num_starts``
     episodes, so that its rates are estimates and not one coin flip."""
     if spec == "fixed" and getattr(controller.module, "stochastic", False):
-        return starts.expand(num_starts, 4).clone()
+        return starts.expand(num_starts, starts.shape[1]).clone()
     return starts
 
 
 def write_episodes_csv(path: str | Path, result: RolloutResult) -> Path:
-    """One row per episode: ``x,y,theta,theta_dot,outcome,steps,return``."""
+    """One row per episode: ``x,y,theta,theta_dot,outcome,steps,return`` (with a current,
+    ``current_x,current_y`` after the state; with a course, ``gates_passed`` at the end)."""
     path = Path(path)
+    current = CURRENT_COLUMNS if result.starts.shape[1] == 6 else ()
+    gates = result.gates_passed
     with path.open("w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(EPISODE_COLUMNS)
-        for start, outcome, steps, ret in zip(
+        writer.writerow(STATE_COLUMNS + current + EPISODE_COLUMNS[4:]
+                        + (("gates_passed",) if gates is not None else ()))
+        for i, (start, outcome, steps, ret) in enumerate(zip(
             result.starts, result.outcome, result.steps, result.returns, strict=True
-        ):
+        )):
             values = [repr(float(v)) for v in start]
-            writer.writerow([*values, outcome, int(steps), repr(float(ret))])
+            extra = [int(gates[i])] if gates is not None else []
+            writer.writerow([*values, outcome, int(steps), repr(float(ret)), *extra])
     return path
 
 
@@ -338,6 +395,8 @@ def evaluate_policy(
     max_steps: int | None = None,
     compare_baselines: bool = True,
     output_dir: str | Path | None = None,
+    current_max_speed: float | None = None,
+    course: str | None = None,
 ) -> dict[str, dict]:
     """The whole evaluation: load, roll out, write files into ``output_dir`` (if given).
 
@@ -354,17 +413,29 @@ def evaluate_policy(
         raise ValueError(
             f"compare_baselines={compare_baselines!r} is invalid: expected true or false"
         )
+    if current_max_speed is not None and not (
+        isinstance(current_max_speed, int | float) and math.isfinite(current_max_speed)
+        and current_max_speed >= 0
+    ):
+        raise ValueError(f"current_max_speed={current_max_speed!r} is invalid: expected a "
+                         "finite number >= 0 (m/s), or null (the run's)")
+    if course is not None and course not in COURSES:
+        raise ValueError(f"course={course!r} is invalid: expected one of {COURSES}, or null "
+                         "(the run's)")
     check_starts_spec(starts)
-    main = load_controller(policy, seed=seed, max_steps=max_steps)
+    main = load_controller(policy, seed=seed, max_steps=max_steps,
+                           current_max_speed=current_max_speed, course=course)
     start_states = make_starts(starts, num_starts, start_seed, main.params)
     controllers = [main]
     if compare_baselines and main.label == "policy":
         controllers += baseline_controllers(main.params, main.reward, seed)
-    summaries = evaluate_controllers(controllers, starts, start_states, num_starts, output_dir)
+    summaries = evaluate_controllers(controllers, starts, start_states, num_starts, output_dir,
+                                     draw_seed=start_seed)
     if output_dir is not None:
         record = {"policy": str(policy), "starts": str(starts), "num_starts": num_starts,
                   "start_seed": start_seed, "seed": seed, "max_steps": main.params.max_steps,
-                  "results": summaries}
+                  "current_max_speed": main.params.current.max_speed,
+                  "course": main.params.course.name, "results": summaries}
         (Path(output_dir) / "evaluation.json").write_text(json.dumps(record, indent=2) + "\n")
     return summaries
 
@@ -374,8 +445,9 @@ def baseline_controllers(
 ) -> list[Controller]:
     """Every baseline, set up for the given task."""
     reward = reward or RewardParams()
+    names = [n for n in BASELINES if n != "cog_pursuit" or params.has_current]
     return [Controller(name, make_baseline(name, params, seed), BASELINE_PREFIX + name, params,
-                       reward) for name in BASELINES]
+                       reward) for name in names]
 
 
 def evaluate_controllers(
@@ -384,8 +456,10 @@ def evaluate_controllers(
     start_states: torch.Tensor,
     num_starts: int = 1000,
     output_dir: str | Path | None = None,
+    draw_seed: int = 0,
 ) -> dict[str, dict]:
-    """Roll every controller out on the same start states; ``{label: summary}``.
+    """Roll every controller out on the same start states (and the same draws of
+    ``draw_seed``: random courses); ``{label: summary}``.
 
     With ``output_dir``, each controller's episodes go to ``evaluation_<label>.csv`` there.
     """
@@ -395,7 +469,7 @@ def evaluate_controllers(
     summaries: dict[str, dict] = {}
     for ctrl in controllers:
         states = starts_for(ctrl, start_states, starts_spec, num_starts)
-        result, summary = evaluate(ctrl.module, states, ctrl.params, ctrl.reward)
+        result, summary = evaluate(ctrl.module, states, ctrl.params, ctrl.reward, draw_seed)
         summaries[ctrl.label] = {"source": ctrl.source, **summary}
         if out is not None:
             write_episodes_csv(out / f"evaluation_{ctrl.label}.csv", result)
@@ -408,7 +482,7 @@ def _run(cfg) -> None:
 
     if OmegaConf.is_missing(cfg, "policy"):
         print("error: policy is required: policy=<run folder | policy.pt | baseline:pursuit | "
-              "baseline:random>", file=sys.stderr)
+              "baseline:cog_pursuit | baseline:random>", file=sys.stderr)
         sys.exit(2)
     try:
         summaries = evaluate_policy(
@@ -420,6 +494,8 @@ def _run(cfg) -> None:
             max_steps=cfg.max_steps,
             compare_baselines=cfg.compare_baselines,
             output_dir=cfg.output_dir,
+            current_max_speed=cfg.current_max_speed,
+            course=cfg.course,
         )
     except (ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)

@@ -1,7 +1,9 @@
 """Networks of the paper's sizes: the DDPG actor and critic, and the NAF network.
 
-Every network takes the raw state (x, y, theta, theta_dot in SI units) and normalises it
-itself (:class:`StateFeatures`), so an exported policy needs nothing but torch. Actions are
+Every network takes the raw observation (x, y, theta, theta_dot in SI units, then the ground
+velocity and the gates when the task has a current or a course:
+:func:`shiprl.envs.task.observation_layout`) and normalises it itself
+(:class:`StateFeatures`), so an exported policy needs nothing but torch. Actions are
 handled in normalised units inside the networks (a / max_rate in [-1, 1]); the actor's output
 is scaled back to rad/s.
 """
@@ -17,12 +19,14 @@ FEATURES = ("state", "gate")
 
 
 class StateFeatures(nn.Module):
-    """Raw state -> normalised features.
+    """Raw observation -> normalised features.
 
     ``"state"``: (x, y) scaled to [-1, 1], sin and cos of the heading (no jump at +-pi), and
-    theta_dot / max_rate: the paper's state, normalised. ``"gate"`` adds the heading error
-    towards the gate centre (as sin, cos) and the distance to it, which makes the task easier
-    to learn from random starts.
+    theta_dot / max_rate: the paper's state, normalised; with a current, the ground velocity
+    / V; with a course, the ends of the target gate and the next one scaled like (x, y).
+    ``"gate"`` adds the heading error towards the (target) gate centre (as sin, cos) and the
+    distance to it, which makes the task easier to learn from random starts; with a current
+    also the error of the ground track (the direction of (u, v)) towards it.
     """
 
     def __init__(self, params: ShipParams, kind: str = "state"):
@@ -31,10 +35,15 @@ class StateFeatures(nn.Module):
             raise ValueError(f"features={kind!r} is invalid: expected one of {FEATURES}")
         self.kind = kind
         self.use_gate = kind == "gate"
+        self.use_current = params.has_current
+        self.use_course = params.has_course
         self.half = params.field_size / 2
         self.max_rate = params.max_rate
+        self.speed = params.speed
         self.gate_x, self.gate_y = params.gate_centre
-        self.out_features = 8 if self.use_gate else 5
+        self.gates_at = 6 if self.use_current else 4  # where the gates start in the layout
+        self.out_features = (5 + 2 * self.use_current + 8 * self.use_course
+                             + (3 + 2 * self.use_current) * self.use_gate)
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
         x, y, theta, rate = state[..., 0], state[..., 1], state[..., 2], state[..., 3]
@@ -45,11 +54,23 @@ class StateFeatures(nn.Module):
             torch.cos(theta),
             rate / self.max_rate,
         ]
+        if self.use_current:
+            feats += [state[..., 4] / self.speed, state[..., 5] / self.speed]
+        gate_x, gate_y = torch.full_like(x, self.gate_x), torch.full_like(y, self.gate_y)
+        if self.use_course:
+            gates = state[..., self.gates_at:self.gates_at + 8]
+            feats += list((gates / self.half - 1.0).unbind(-1))
+            gate_x = 0.5 * (gates[..., 0] + gates[..., 2])
+            gate_y = 0.5 * (gates[..., 1] + gates[..., 3])
         if self.use_gate:
-            dx, dy = self.gate_x - x, self.gate_y - y
-            error = torch.atan2(dx, dy) - theta
+            dx, dy = gate_x - x, gate_y - y
+            bearing = torch.atan2(dx, dy)
+            error = bearing - theta
             distance = torch.sqrt(dx * dx + dy * dy) / (2 * self.half)
             feats += [torch.sin(error), torch.cos(error), distance]
+            if self.use_current:
+                track = bearing - torch.atan2(state[..., 4], state[..., 5])
+                feats += [torch.sin(track), torch.cos(track)]
         return torch.stack(feats, -1)
 
 

@@ -41,8 +41,9 @@ from shiprl.baselines import PursuitController, RandomController
 from shiprl.envs.dynamics import ShipParams
 from shiprl.envs.rewards import RewardParams
 from shiprl.envs.ship_env import FIXED_START, sample_starts
+from shiprl.envs.task import fixed_course
 from shiprl.evaluate import load_policy, load_run_config, one_cpu_thread
-from shiprl.render import draw_field, draw_ship
+from shiprl.render import draw_field, draw_gates, draw_ship
 from shiprl.report import is_multirun, job_dirs
 from shiprl.rollout import OUT_OF_BOUNDS, PASSED, TIMED_OUT, rollout
 from shiprl.validation import reward_params, ship_params
@@ -249,16 +250,25 @@ def plot_greedy_trajectories(run_dir, out=None, starts=None) -> Path:
     cfg = load_run_config(run_dir)
     params, reward, info = ship_params(cfg), reward_params(cfg), run_info(run_dir)
     policy = load_policy(run_dir / "policy.pt", params)
-    starts = greedy_starts(params) if starts is None else torch.as_tensor(starts).reshape(-1, 4)
+    if starts is None:
+        starts = greedy_starts(params)
+    starts = torch.as_tensor(starts, dtype=torch.float32)
+    starts = starts.reshape(-1, starts.shape[-1] if starts.dim() > 1 else 4)
+    random_course = params.course.name == "random"
+    if random_course:
+        starts = starts[:4]  # each episode has its own gates: a few keep the figure readable
     with one_cpu_thread():
         result = rollout(policy, starts, params, reward, record_paths=True)
     fig = _figure("greedy_trajectories")
     ax = fig.subplots()
     draw_field(ax, params)
-    for start, outcome, path in zip(result.starts, result.outcome, result.paths, strict=True):
-        colour = OUTCOME_COLOURS[str(outcome)]
+    for i, (start, outcome, path) in enumerate(zip(result.starts, result.outcome, result.paths,
+                                                   strict=True)):
+        colour = OUTCOME_COLOURS[str(outcome)] if not random_course else f"C{i}"
         ax.plot(path[:, 0], path[:, 1], color=colour, lw=1.5)
         draw_ship(ax, start, params, color=colour)
+        if random_course:
+            draw_gates(ax, result.courses[i], color=colour, lw=3)
     handles = [Patch(color=c, label=f"{o.replace('_', ' ')}: {int((result.outcome == o).sum())}")
                for o, c in OUTCOME_COLOURS.items()]
     ax.legend(handles=handles, loc="lower right")
@@ -266,47 +276,73 @@ def plot_greedy_trajectories(run_dir, out=None, starts=None) -> Path:
     return _save(fig, Path(out) if out else run_dir / "greedy_trajectories.png")
 
 
+def map_cases(params: ShipParams) -> list[tuple[str, float, tuple[float, float]]]:
+    """The panels of a success map: (label, start heading, current (c_x, c_y)). Without a
+    current, the four headings of :data:`HEADINGS`; with one, starts heading north under no
+    current and under the fastest current flowing east, south and west."""
+    if not params.has_current:
+        return [(f"heading {name}", heading, (0.0, 0.0)) for name, heading in HEADINGS]
+    c = params.current.max_speed
+    return [("no current", 0.0, (0.0, 0.0)), (f"{c:g} m/s current to the east", 0.0, (c, 0.0)),
+            (f"{c:g} m/s current to the south", 0.0, (0.0, -c)),
+            (f"{c:g} m/s current to the west", 0.0, (-c, 0.0))]
+
+
 def success_grid(controller, params: ShipParams, grid: int = MAP_GRID,
                  max_steps: int = MAP_MAX_STEPS):
-    """Outcomes and steps ``[len(HEADINGS), grid (y), grid (x)]`` from a grid of starts at
-    rest (theta_dot 0), one batched rollout of at most ``max_steps`` (or the task's limit)."""
+    """Outcomes and steps ``[len(map_cases), grid (y), grid (x)]`` from a grid of starts at
+    rest (theta_dot 0), one batched rollout of at most ``max_steps`` per gate (or the task's
+    limit)."""
     params = replace(params, max_steps=min(params.max_steps, max_steps))
     centres = (np.arange(grid) + 0.5) * params.field_size / grid
     ys, xs = np.meshgrid(centres, centres, indexing="ij")
+    cases = map_cases(params)
     starts = np.concatenate([
-        np.stack((xs.ravel(), ys.ravel(), np.full(xs.size, h), np.zeros(xs.size)), -1)
-        for _, h in HEADINGS
+        np.stack((xs.ravel(), ys.ravel(), np.full(xs.size, h), np.zeros(xs.size))
+                 + ((np.full(xs.size, c[0]), np.full(xs.size, c[1])) if params.has_current
+                    else ()), -1)
+        for _, h, c in cases
     ])
     with one_cpu_thread():
         result = rollout(controller, torch.tensor(starts, dtype=torch.float32), params)
-    shape = (len(HEADINGS), grid, grid)
+    shape = (len(cases), grid, grid)
     return result.outcome.reshape(shape), result.steps.reshape(shape)
 
 
-def plot_success_map(run_dir, out=None, grid: int = MAP_GRID) -> Path:
-    """Outcome and steps to the gate over a grid of starts, learned policy vs pursuit."""
+def plot_success_map(run_dir, out=None, grid: int = MAP_GRID) -> Path | None:
+    """Outcome and steps to the gate (the course's end) over a grid of starts, learned policy
+    vs pursuit (course-over-ground pursuit under a current). None for random courses: each
+    episode has other gates, so a start has no outcome of its own."""
     run_dir = Path(run_dir)
     params, info = ship_params(load_run_config(run_dir)), run_info(run_dir)
-    horizon = min(params.max_steps, MAP_MAX_STEPS)
+    if params.course.name == "random":
+        return None
+    horizon = min(params.max_steps, MAP_MAX_STEPS) * params.num_gates
+    baseline = "course-over-ground pursuit" if params.has_current else "pursuit baseline"
     maps = {
         "learned policy": success_grid(load_policy(run_dir / "policy.pt", params), params, grid),
-        "pursuit baseline": success_grid(PursuitController(params), params, grid),
+        baseline: success_grid(PursuitController(params, over_ground=True), params, grid),
     }
+    cases = map_cases(params)
     passed_steps = [s[o == PASSED] for o, s in maps.values()]
     top = max([1] + [int(s.max()) for s in passed_steps if s.size])
     norm, size = Normalize(0, top), params.field_size
     fig = _figure("success_map")
-    axes = fig.subplots(2, len(HEADINGS), sharex=True, sharey=True)
+    axes = fig.subplots(2, len(cases), sharex=True, sharey=True)
     for row, (label, (outcome, steps)) in enumerate(maps.items()):
-        for col, (name, heading) in enumerate(HEADINGS):
+        for col, (name, heading, current) in enumerate(cases):
             ax = axes[row, col]
             rgba = image_rgba(outcome[col], steps[col], norm)
             ax.imshow(rgba, origin="lower", extent=(0, size, 0, size), interpolation="nearest")
-            (gx0, gy0), (gx1, gy1) = params.gate_start, params.gate_end
-            ax.plot([gx0, gx1], [gy0, gy1], color="white", lw=3)
+            draw_gates(ax, fixed_course(params).numpy(), color="white", lw=3)
             draw_ship(ax, (0.1 * size, 0.1 * size, heading), params, color="white")
+            if current != (0.0, 0.0):
+                ax.annotate("", xy=(0.9 * size + 60 * current[0] / params.current.max_speed,
+                                    0.12 * size + 60 * current[1] / params.current.max_speed),
+                            xytext=(0.9 * size, 0.12 * size),
+                            arrowprops={"arrowstyle": "-|>", "color": "cyan", "lw": 2})
             rate = float((outcome[col] == PASSED).mean())
-            ax.set_title(f"{label}, heading {name}: {rate:.0%} passed", fontsize=10)
+            ax.set_title(f"{label}, {name}: {rate:.0%} passed", fontsize=9)
             ax.set_xlim(0, size)
             ax.set_ylim(0, size)
             ax.set_aspect("equal")
@@ -344,12 +380,13 @@ def write_run_figures(run_dir, grid: int = MAP_GRID, random_episodes: int = 200)
     ``.hydra/config.yaml`` for the task); a missing or malformed file raises an error naming it.
     """
     run_dir = Path(run_dir)
-    return [
+    figures = [
         plot_learning_curve(run_dir, random_episodes=random_episodes),
         plot_train_trajectories(run_dir),
         plot_greedy_trajectories(run_dir),
         plot_success_map(run_dir, grid=grid),
     ]
+    return [f for f in figures if f is not None]
 
 
 # ----------------------------------------------------------------------------- multirun

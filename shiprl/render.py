@@ -9,12 +9,30 @@ import numpy as np
 from shiprl.envs.dynamics import ShipParams
 
 
-def draw_field(ax, params: ShipParams) -> None:
-    """Draw the field's border and the gate on a matplotlib axes, in metres."""
+def draw_gates(ax, gates, color="tab:green", numbered: bool = True, lw: float = 4) -> None:
+    """Draw a course's gates ``[K, 4]`` (ax, ay, bx, by), numbered in the order they are
+    passed."""
+    gates = np.asarray(gates, dtype=float).reshape(-1, 4)
+    for k, (ax_, ay, bx, by) in enumerate(gates):
+        ax.plot([ax_, bx], [ay, by], color=color, lw=lw, solid_capstyle="butt",
+                label="gate" if k == 0 else None)
+        if numbered and len(gates) > 1:
+            ax.annotate(str(k + 1), (0.5 * (ax_ + bx), 0.5 * (ay + by)), xytext=(6, 6),
+                        textcoords="offset points", color=color, fontsize=10,
+                        fontweight="bold")
+
+
+def draw_field(ax, params: ShipParams, gates=None) -> None:
+    """Draw the field's border and the gate (a fixed course's gates, numbered in order, or
+    the given ``gates``; a random course draws none) on a matplotlib axes, in metres."""
     size = params.field_size
     ax.plot([0, size, size, 0, 0], [0, 0, size, size, 0], color="0.3", lw=1)
-    (ax_, ay), (bx, by) = params.gate_start, params.gate_end
-    ax.plot([ax_, bx], [ay, by], color="tab:green", lw=4, solid_capstyle="butt", label="gate")
+    if gates is None and params.course.name != "random":
+        from shiprl.envs.task import fixed_course
+
+        gates = fixed_course(params).numpy()
+    if gates is not None:
+        draw_gates(ax, gates)
     ax.set_xlim(-0.03 * size, 1.03 * size)
     ax.set_ylim(-0.03 * size, 1.03 * size)
     ax.set_aspect("equal")

@@ -1,8 +1,12 @@
-"""Greedy rollouts of a state -> action controller on many start states at once.
+"""Greedy rollouts of an observation -> action controller on many start states at once.
 
-A controller is any callable mapping the raw state ``[M, 4]`` (float32, SI units) to the
+A controller is any callable mapping the raw observation ``[M, D]`` (float32, SI units; the
+state ``[M, 4]`` in the paper's task, :func:`shiprl.envs.task.observation_layout`) to the
 turning rate ``[M, 1]`` in rad/s: an exported ``policy.pt``, a baseline, a torch module. This
 is what training's periodic evaluation, ``summary.json`` and ``python -m shiprl.evaluate`` use.
+
+With a current, a start is ``x, y, theta, theta_dot, current_x, current_y`` (four columns draw
+the currents); random courses are drawn by the environment from ``seed``.
 """
 
 from __future__ import annotations
@@ -25,11 +29,13 @@ OUTCOMES = (PASSED, OUT_OF_BOUNDS, TIMED_OUT)
 class RolloutResult:
     """Per-episode results of a batched rollout, index-aligned with the start states."""
 
-    starts: np.ndarray  # [M, 4] start states
+    starts: np.ndarray  # [M, 4] start states ([M, 6] with the episode's current)
     outcome: np.ndarray  # [M] str, one of OUTCOMES
     steps: np.ndarray  # [M] int, steps until the episode ended
     returns: np.ndarray  # [M] float, undiscounted return
     paths: list[np.ndarray] | None = None  # per episode [steps + 1, 2] positions, if recorded
+    gates_passed: np.ndarray | None = None  # [M] int, with a course
+    courses: np.ndarray | None = None  # [M, K, 4] the gates (ax, ay, bx, by), with a course
 
     def __len__(self) -> int:
         return len(self.outcome)
@@ -42,18 +48,25 @@ def rollout(
     params: ShipParams | None = None,
     reward: RewardParams | None = None,
     record_paths: bool = False,
+    seed: int = 0,
 ) -> RolloutResult:
-    """Roll ``controller`` from every start state until each ship passes, leaves or times out."""
+    """Roll ``controller`` from every start state until each ship passes (the last gate),
+    leaves or times out. ``seed`` seeds what the environment draws (currents not given,
+    random courses)."""
     params = params or ShipParams()
-    starts = torch.as_tensor(starts, dtype=torch.float32).reshape(-1, 4)
+    starts = torch.as_tensor(starts, dtype=torch.float32)
+    starts = starts.reshape(-1, starts.shape[-1] if starts.dim() > 1 else 4)
     m = starts.shape[0]
-    env = ShipSteeringEnv(num_ships=m, params=params, reward=reward)
+    env = ShipSteeringEnv(num_ships=m, params=params, reward=reward, seed=seed)
     td = env.reset_to(starts)
+    if params.has_current:
+        starts = torch.cat((starts[:, :4], td["current"]), -1)
     active = torch.ones(m, dtype=torch.bool)
     steps = torch.zeros(m, dtype=torch.int64)
     returns = torch.zeros(m, dtype=torch.float64)
     outcome = np.full(m, TIMED_OUT, dtype=object)
     path_steps = [starts[:, :2].clone()] if record_paths else None
+    gates_passed = td.get("gates_passed", None)
     while bool(active.any()):
         # Only ships still sailing ask the controller (a network's cost scales with the batch;
         # finished ships would otherwise pay for the slowest one); the others get 0.
@@ -75,14 +88,21 @@ def rollout(
         outcome[left.numpy()] = OUT_OF_BOUNDS
         if record_paths:
             path_steps.append(nxt["observation"][:, :2].clone())
-        active &= ~nxt["done"].squeeze(-1)
         td = nxt.exclude("reward", "done", "terminated", "truncated")
+        if params.has_course:  # a finished ship keeps its count (it sails on, unasked)
+            td["gates_passed"] = torch.where(active.unsqueeze(-1), td["gates_passed"],
+                                             gates_passed)
+        gates_passed = td.get("gates_passed", None)
+        active &= ~nxt["done"].squeeze(-1)
     paths = None
     if record_paths:
         stacked = torch.stack(path_steps, 1).numpy()  # [M, T + 1, 2]
         paths = [stacked[i, : int(steps[i]) + 1] for i in range(m)]
+    gates = courses = None
+    if params.has_course:
+        gates, courses = td["gates_passed"].squeeze(-1).numpy(), td["course"].numpy()
     return RolloutResult(starts.numpy(), outcome.astype(str), steps.numpy(), returns.numpy(),
-                         paths)
+                         paths, gates, courses)
 
 
 def summarize(result: RolloutResult) -> dict:
@@ -104,7 +124,34 @@ def summarize(result: RolloutResult) -> dict:
         "median_steps_to_gate": stat(np.median),
         "p95_steps_to_gate": stat(lambda s: np.percentile(s, 95)),
         "mean_return": float(result.returns.mean()),
+        **({} if result.gates_passed is None
+           else {"mean_gates_passed": float(result.gates_passed.mean())}),
     }
+
+
+CURRENT_BIN = 0.5  # m/s: the width of the current-speed bins of success_by_current
+
+
+def success_by_current(result: RolloutResult, width: float = CURRENT_BIN) -> list[dict]:
+    """Success and mean steps to finish per bin of the episode's current speed ([0, 0.5),
+    [0.5, 1.0), ... m/s); empty for a task without a current."""
+    if result.starts.shape[1] < 6:
+        return []
+    speed = np.linalg.norm(result.starts[:, 4:6], axis=1)
+    index = np.floor(speed / width + 1e-9).astype(int)
+    rows = []
+    for b in range(int(index.max()) + 1):
+        inside = index == b
+        n = int(inside.sum())
+        if not n:
+            continue
+        passed = inside & (result.outcome == PASSED)
+        k = int(passed.sum())
+        low, high = wilson_interval(k, n)
+        rows.append({"speed_low": b * width, "speed_high": (b + 1) * width, "episodes": n,
+                     "success_rate": k / n, "success_ci95": [low, high],
+                     "mean_steps": float(result.steps[passed].mean()) if k else float("nan")})
+    return rows
 
 
 def wilson_interval(successes: int, n: int) -> tuple[float, float]:

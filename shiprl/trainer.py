@@ -32,6 +32,7 @@ from torchrl.trainers import ReplayBufferTrainer, Trainer, UpdateWeights
 
 from shiprl.algorithms import ALGORITHMS, Algorithm
 from shiprl.envs import RewardParams, ShipParams, ShipSteeringEnv, sample_starts
+from shiprl.envs.task import observation_layout, sample_currents
 from shiprl.export import export_policy
 from shiprl.hooks import (
     EpisodeRecorder,
@@ -42,7 +43,7 @@ from shiprl.hooks import (
     RunClock,
     TargetUpdater,
 )
-from shiprl.rollout import rollout, summarize
+from shiprl.rollout import rollout, success_by_current, summarize
 from shiprl.validation import ConfigError, reward_params, ship_params, validate_config
 
 log = logging.getLogger(__name__)
@@ -106,14 +107,35 @@ def make_logger(cfg: DictConfig, run_dir: Path):
 
 def evaluation_starts(cfg: DictConfig, params: ShipParams, split: str) -> torch.Tensor:
     """The start states of ``split``: "validation" (periodic evaluation, model selection,
-    early stopping) or "test" (summary.json), each drawn with its own seed. For init=fixed
-    both are the fixed start, the only start of that task."""
+    early stopping) or "test" (summary.json), each drawn with its own seed (with a current,
+    each start carries its current, drawn with the same seed). For init=fixed both are the
+    fixed start, the only start of that task; with a current or random courses, the fixed
+    start ``{split}_starts`` times, each with its own draw."""
     if split not in ("validation", "test"):
         raise ValueError(f"split={split!r} is invalid: expected 'validation' or 'test'")
-    if cfg.env.init == "fixed":
+    varies = params.has_current or params.course.name == "random"
+    if cfg.env.init == "fixed" and not varies:
         return sample_starts(1, "fixed", params, None)
     count, seed = cfg.eval[f"{split}_starts"], cfg.eval[f"{split}_seed"]
-    return sample_starts(count, "random", params, torch.Generator().manual_seed(seed))
+    generator = torch.Generator().manual_seed(seed)
+    starts = sample_starts(count, cfg.env.init, params, generator)
+    if params.has_current:
+        starts = torch.cat((starts, sample_currents(count, params, generator)), -1)
+    return starts
+
+
+def evaluation_seed(cfg: DictConfig, split: str) -> int:
+    """The seed of what a split's episodes draw in the environment (random courses)."""
+    return int(cfg.eval[f"{split}_seed"])
+
+
+def evaluation_label(cfg: DictConfig, params: ShipParams, split: str) -> str:
+    """How summary.json names a split's starts."""
+    starts = evaluation_starts(cfg, params, split)
+    if len(starts) == 1:
+        return "fixed"
+    what = "fixed-start" if cfg.env.init == "fixed" else "random"
+    return f"{len(starts)} {what} (seed {evaluation_seed(cfg, split)})"
 
 
 def env_generators(env: EnvBase) -> list[torch.Generator]:
@@ -189,6 +211,7 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
         learner.greedy, evaluation_starts(cfg, params, "validation"), params, reward,
         run_dir, cfg.eval.every_frames, recorder, clock, target=cfg.eval.target_success,
         stop_at=stop.target_success, patience=stop.patience,
+        seed=evaluation_seed(cfg, "validation"),
     )
     evaluator.register(trainer)
     RandomStreams(collector, lambda: env_generators(env)).register(trainer)  # last
@@ -283,9 +306,12 @@ def run(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> dict:
 def _test(policy_path: Path, cfg: DictConfig, graph: TrainingGraph) -> dict:
     """Greedy results of an exported policy on the test starts."""
     policy = torch.jit.load(str(policy_path))
-    result = summarize(rollout(policy, evaluation_starts(cfg, graph.params, "test"),
-                               graph.params, graph.reward))
+    episodes = rollout(policy, evaluation_starts(cfg, graph.params, "test"), graph.params,
+                       graph.reward, seed=evaluation_seed(cfg, "test"))
+    result = summarize(episodes)
     result["evaluation_episodes"] = result.pop("episodes")
+    if graph.params.has_current:
+        result["success_by_current"] = success_by_current(episodes)
     return result
 
 
@@ -305,24 +331,25 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
     frames = trainer.collected_frames
     if evaluator.last_frames != frames or evaluator.rows == 0:
         evaluator.evaluate(frames)
-    max_rate = graph.params.max_rate
-    last_path = export_policy(last, max_rate, run_dir / "policy_last.pt")
+    max_rate, layout = graph.params.max_rate, observation_layout(graph.params)
+    last_path = export_policy(last, max_rate, run_dir / "policy_last.pt", layout)
     if cfg.trainer.select_best:
         best = copy.deepcopy(last)
         best.load_state_dict(evaluator.best_state)
-        policy_path = export_policy(best, max_rate, run_dir / "policy.pt")
+        policy_path = export_policy(best, max_rate, run_dir / "policy.pt", layout)
     else:
-        policy_path = export_policy(last, max_rate, run_dir / "policy.pt")
+        policy_path = export_policy(last, max_rate, run_dir / "policy.pt", layout)
     final = _test(policy_path, cfg, graph)
     summary = {
         "algo": cfg.algo.name,
         "init": cfg.env.init,
         "seed": cfg.seed,
         **final,  # policy.pt on the test starts
-        "eval_starts": "fixed" if cfg.env.init == "fixed"
-        else f"{cfg.eval.test_starts} random (seed {cfg.eval.test_seed})",
-        "validation_starts": "fixed" if cfg.env.init == "fixed"
-        else f"{cfg.eval.validation_starts} random (seed {cfg.eval.validation_seed})",
+        "task": {"current_max_speed": graph.params.current.max_speed,
+                 "course": graph.params.course.name, "gates": graph.params.num_gates,
+                 "observation_layout": list(observation_layout(graph.params))},
+        "eval_starts": evaluation_label(cfg, graph.params, "test"),
+        "validation_starts": evaluation_label(cfg, graph.params, "validation"),
         "policy": "best" if cfg.trainer.select_best else "last",
         "best": evaluator.best,  # the selected evaluation: frames, wall time, validation
         "last": _test(last_path, cfg, graph),  # policy_last.pt on the test starts

@@ -8,12 +8,13 @@ Each error names the key, its value and what is allowed.
 from __future__ import annotations
 
 import math
-from dataclasses import fields
+from dataclasses import fields, replace
 
 from omegaconf import DictConfig, OmegaConf
 
 from shiprl.algorithms import ALGORITHMS
 from shiprl.envs import RewardParams, ShipParams
+from shiprl.envs.dynamics import CourseParams, CurrentParams
 from shiprl.envs.ship_env import INITS
 from shiprl.models import FEATURES
 
@@ -53,11 +54,25 @@ def _from_section(cfg: DictConfig | None, section: str, cls):
 
 
 def ship_params(cfg: DictConfig | None) -> ShipParams:
-    """:class:`ShipParams` from ``env.params``; a bad value raises :class:`ConfigError`."""
+    """:class:`ShipParams` from ``env.params``, ``env.current`` and ``env.course`` (a run
+    folder from before currents and courses gets the paper's task); a bad value raises
+    :class:`ConfigError` naming its key."""
     try:
-        return _from_section(cfg, "env.params", ShipParams)
+        current = _from_section(cfg, "env.current", CurrentParams)
+    except ValueError as err:
+        raise ConfigError(f"env.current.{err}") from None
+    try:
+        course = _from_section(cfg, "env.course", CourseParams)
+    except ValueError as err:
+        raise ConfigError(f"env.course.{err}") from None
+    try:
+        params = _from_section(cfg, "env.params", ShipParams)
     except ValueError as err:
         raise ConfigError(f"env.params.{err}") from None
+    try:
+        return replace(params, current=current, course=course)
+    except ValueError as err:
+        raise ConfigError(f"env.course.{err}") from None
 
 
 def reward_params(cfg: DictConfig | None) -> RewardParams:

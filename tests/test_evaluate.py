@@ -101,7 +101,7 @@ def test_policy_contract_is_checked(tmp_path):
     with pytest.raises(ValueError, match=r"two\.pt: .* to \(3, 2\): expected .* \[3, 1\]"):
         ev.load_policy(tmp_path / "two.pt")
     torch.jit.script(nn.Linear(3, 1)).save(str(tmp_path / "three.pt"))
-    with pytest.raises(ValueError, match=r"three\.pt: the policy fails on a state batch"):
+    with pytest.raises(ValueError, match=r"three\.pt: the policy fails on an observation batch"):
         ev.load_policy(tmp_path / "three.pt")
 
 
@@ -109,7 +109,8 @@ def test_policy_contract_is_checked(tmp_path):
     "kwargs, error, message",
     [
         ({"policy": "baseline:greedy"}, ValueError,
-         r"policy='baseline:greedy' is invalid: expected .*baseline:pursuit, baseline:random"),
+         r"policy='baseline:greedy' is invalid: expected .*baseline:pursuit, "
+         r"baseline:cog_pursuit, baseline:random"),
         ({"policy": "no/such/run"}, FileNotFoundError, r"policy='no/such/run': no such file"),
         ({"starts": "sideways"}, ValueError, r"starts='sideways' is invalid: expected one of"),
         ({"starts": "gone.csv"}, FileNotFoundError, r"gone\.csv: no such starts file"),

@@ -78,7 +78,7 @@ def test_exported_policy_follows_the_contract(tmp_path, policy):
         assert out.shape == (*shape[:-1], 1) and out.dtype == torch.float32
         torch.testing.assert_close(out, policy(x).clamp(-PARAMS.max_rate, PARAMS.max_rate))
     assert bool((loaded(states(100) * 10).abs() <= PARAMS.max_rate).all())
-    with pytest.raises(Exception, match="expected a state"):
+    with pytest.raises(Exception, match="expected an observation"):
         loaded(torch.zeros(3, 5))
     assert not (tmp_path / "policy.pt.tmp").exists()
 

@@ -13,12 +13,18 @@ The equations are the paper's equation (1), one Euler step per call, no sub-step
 
 and the reward is equation (2), ``exp(-(angle / pi)^2)`` with ``angle`` the heading error
 towards the gate centre, evaluated on the state after the step.
+
+Beyond the paper (SPEC.md, "currents and courses"), :func:`transition` also takes a water
+current ``c`` per ship, which adds to the ground velocity (``x' = x + D (V sin(theta) + c_x)``,
+likewise y), and a target gate per ship (a course's gate being steered for). With neither
+given, it computes exactly the paper's step. Drawing currents and courses, and advancing a
+course's target, live in :mod:`shiprl.envs.task`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import NamedTuple
 
 import torch
@@ -26,15 +32,106 @@ import torch
 __all__ = [
     "ShipParams",
     "StepResult",
+    "CurrentParams",
+    "CourseParams",
     "wrap_angle",
     "clip_action",
     "euler_step",
     "crosses_segment",
     "outside_field",
+    "ground_velocity",
     "gate_bearing_error",
     "paper_reward",
     "transition",
 ]
+
+
+COURSE_NAMES = ("paper", "slalom", "random", "custom")
+# The slalom of SPEC.md: three gates (ax, ay, bx, by) in metres, passed in this order.
+SLALOM_GATES = ((300.0, 150.0, 300.0, 250.0), (500.0, 600.0, 600.0, 600.0),
+                (850.0, 900.0, 950.0, 900.0))
+
+
+@dataclass(frozen=True)
+class CurrentParams:
+    """A water current drawn per episode: speed uniform in [0, max_speed] m/s, direction (where
+    the water flows to, measured like the heading) uniform in [-pi, pi). 0 = off."""
+
+    max_speed: float = 0.0  # m/s
+
+    def __post_init__(self) -> None:
+        value = self.max_speed
+        if isinstance(value, bool) or not isinstance(value, int | float) or not (
+            math.isfinite(value) and value >= 0
+        ):
+            raise ValueError(f"max_speed={value!r} is invalid: expected a finite number >= 0 "
+                             "(m/s; 0 = no current)")
+
+
+@dataclass(frozen=True)
+class CourseParams:
+    """The gates to pass, in order.
+
+    ``name``: ``paper`` (the single gate of ShipParams, not observed: the paper's task),
+    ``slalom`` (:data:`SLALOM_GATES`), ``random`` (``num_gates`` gates of ``gate_length``
+    drawn per episode by :func:`shiprl.envs.task.sample_courses`) or ``custom`` (``gates``,
+    a list of (ax, ay, bx, by) in metres).
+    """
+
+    name: str = "paper"
+    gates: tuple = ()  # custom: ((ax, ay, bx, by), ...) in metres
+    num_gates: int = 3  # random: gates per course
+    gate_length: float = 100.0  # random: length of each gate, m
+    min_spacing: float = 250.0  # random: least distance between consecutive gate centres, m
+    centre_low: float = 150.0  # random: gate centres uniform in [centre_low, centre_high]^2
+    centre_high: float = 850.0
+
+    def __post_init__(self) -> None:
+        if self.name not in COURSE_NAMES:
+            raise ValueError(f"name={self.name!r} is invalid: expected one of {COURSE_NAMES}")
+        if self.name == "slalom":
+            object.__setattr__(self, "gates", SLALOM_GATES)
+        gates = tuple(tuple(float(v) for v in gate) for gate in (self.gates or ()))
+        object.__setattr__(self, "gates", gates)
+        if self.name == "custom":
+            if not gates:
+                raise ValueError("gates=[] is invalid: a course needs at least one gate "
+                                 "(ax, ay, bx, by)")
+            for i, gate in enumerate(gates):
+                if len(gate) != 4 or not all(math.isfinite(v) for v in gate):
+                    raise ValueError(f"gates[{i}]={list(gate)} is invalid: expected four finite "
+                                     "numbers ax, ay, bx, by (m)")
+                if gate[:2] == gate[2:]:
+                    raise ValueError(f"gates[{i}]={list(gate)} is invalid: a gate needs two "
+                                     "distinct ends")
+                if i and gate == gates[i - 1]:
+                    raise ValueError(f"gates[{i}]={list(gate)} is invalid: the same gate as "
+                                     f"gates[{i - 1}]; consecutive gates must differ")
+        n = self.num_gates
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"num_gates={n!r} is invalid: expected an integer >= 1")
+        for name in ("gate_length", "min_spacing"):
+            _require_positive(name, getattr(self, name), "metres")
+        if not self.centre_low < self.centre_high:
+            raise ValueError(f"centre_low={self.centre_low!r} is invalid: expected a number "
+                             f"< centre_high={self.centre_high!r}")
+
+    @property
+    def gate_count(self) -> int:
+        """Gates per course (the paper's course: its one gate)."""
+        return self.num_gates if self.name == "random" else max(1, len(self.gates))
+
+    def check_inside(self, field_size: float) -> None:
+        for i, gate in enumerate(self.gates):
+            if not all(0.0 <= v <= field_size for v in gate):
+                raise ValueError(f"gates[{i}]={list(gate)} is invalid: expected both ends inside "
+                                 f"the field [0, {field_size}]^2")
+        reach = 0.5 * self.gate_length
+        if self.name == "random" and (self.centre_low - reach < 0
+                                      or self.centre_high + reach > field_size):
+            raise ValueError(f"centre_low={self.centre_low}, centre_high={self.centre_high} are "
+                             f"invalid: gates of {self.gate_length} m must fit in the field "
+                             f"[0, {field_size}]^2")
 
 
 @dataclass(frozen=True)
@@ -52,7 +149,9 @@ class ShipParams:
     gate_start: tuple[float, float] = (850.0, 900.0)  # one end of the gate segment, m
     gate_end: tuple[float, float] = (950.0, 900.0)  # the other end, m
     max_rate: float = math.pi / 12  # bound on the desired turning rate |r|, rad/s
-    max_steps: int = 5000  # time limit in steps (5000 x 0.2 s = 1000 s); a truncation
+    max_steps: int = 5000  # time limit in steps per gate (5000 x 0.2 s = 1000 s); a truncation
+    current: CurrentParams = field(default_factory=lambda: CurrentParams())  # off by default
+    course: CourseParams = field(default_factory=lambda: CourseParams())  # the paper's one gate
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "gate_start", tuple(float(v) for v in self.gate_start))
@@ -80,6 +179,30 @@ class ShipParams:
                 f"gate_start={self.gate_start} and gate_end={self.gate_end} are invalid: "
                 "the gate must have two distinct ends"
             )
+        if isinstance(self.current, dict):
+            object.__setattr__(self, "current", CurrentParams(**self.current))
+        if isinstance(self.course, dict):
+            object.__setattr__(self, "course", CourseParams(**self.course))
+        self.course.check_inside(self.field_size)
+
+    @property
+    def has_current(self) -> bool:
+        """Whether a water current is drawn (and the ground velocity observed)."""
+        return self.current.max_speed > 0
+
+    @property
+    def has_course(self) -> bool:
+        """Whether the task is a course of gates (observed), not the paper's single gate."""
+        return self.course.name != "paper"
+
+    @property
+    def num_gates(self) -> int:
+        return self.course.gate_count if self.has_course else 1
+
+    @property
+    def episode_steps(self) -> int:
+        """The episode's time limit: ``max_steps`` per gate of the course."""
+        return self.max_steps * self.num_gates
 
     @property
     def gate_centre(self) -> tuple[float, float]:
@@ -99,9 +222,10 @@ class StepResult(NamedTuple):
     """What one step of the domain produces, all batched like the input state."""
 
     next_state: torch.Tensor  # [..., 4] (x, y, theta, theta_dot) after the step
-    gate_passed: torch.Tensor  # [...] bool: the step's path segment met the gate
+    gate_passed: torch.Tensor  # [...] bool: the step's path segment met the (target) gate
     out_of_bounds: torch.Tensor  # [...] bool: left the field (and did not pass the gate)
     paper_reward: torch.Tensor  # [...] equation (2) on the state after the step
+    ground_velocity: torch.Tensor | None = None  # [..., 2] displacement / D, with a current
 
 
 def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
@@ -120,14 +244,21 @@ def clip_action(action: torch.Tensor, params: ShipParams) -> torch.Tensor:
     return action.clamp(-params.max_rate, params.max_rate)
 
 
-def euler_step(state: torch.Tensor, rate: torch.Tensor, params: ShipParams) -> torch.Tensor:
-    """One Euler step of equation (1). ``rate`` must already be clipped, shape [...]."""
+def euler_step(state: torch.Tensor, rate: torch.Tensor, params: ShipParams,
+               current: torch.Tensor | None = None) -> torch.Tensor:
+    """One Euler step of equation (1). ``rate`` must already be clipped, shape [...];
+    ``current`` [..., 2] (c_x, c_y) in m/s adds to the ground velocity."""
     x, y, theta, theta_dot = state.unbind(-1)
     travel = params.dt * params.speed
+    if current is None:
+        dx, dy = travel * torch.sin(theta), travel * torch.cos(theta)
+    else:
+        dx = params.dt * (params.speed * torch.sin(theta) + current[..., 0])
+        dy = params.dt * (params.speed * torch.cos(theta) + current[..., 1])
     return torch.stack(
         (
-            x + travel * torch.sin(theta),
-            y + travel * torch.cos(theta),
+            x + dx,
+            y + dy,
             wrap_angle(theta + params.dt * theta_dot),
             theta_dot + params.dt * (rate - theta_dot) / params.time_constant,
         ),
@@ -135,19 +266,26 @@ def euler_step(state: torch.Tensor, rate: torch.Tensor, params: ShipParams) -> t
     )
 
 
+def ground_velocity(theta: torch.Tensor, current: torch.Tensor, params: ShipParams):
+    """The velocity over ground [..., 2], V (sin theta, cos theta) + c, in m/s."""
+    return torch.stack((params.speed * torch.sin(theta) + current[..., 0],
+                        params.speed * torch.cos(theta) + current[..., 1]), -1)
+
+
 def _cross(ax, ay, bx, by):
     return ax * by - ay * bx
 
 
-def crosses_segment(
-    start: torch.Tensor, end: torch.Tensor, seg_a: tuple[float, float], seg_b: tuple[float, float]
-) -> torch.Tensor:
+def crosses_segment(start: torch.Tensor, end: torch.Tensor, seg_a, seg_b) -> torch.Tensor:
     """Whether the segments start->end (batched, [..., 2]) and seg_a->seg_b meet, ends included.
 
-    Coordinates are taken relative to ``seg_a`` so float32 keeps its precision near the gate.
+    ``seg_a`` and ``seg_b`` are points (x, y), one for all ships, or tensors [..., 2], one per
+    ship. Coordinates are taken relative to ``seg_a`` so float32 keeps its precision near the
+    gate.
     """
-    ax, ay = seg_a
-    ux, uy = seg_b[0] - ax, seg_b[1] - ay  # gate direction
+    ax, ay = (seg_a[..., 0], seg_a[..., 1]) if isinstance(seg_a, torch.Tensor) else seg_a
+    bx, by = (seg_b[..., 0], seg_b[..., 1]) if isinstance(seg_b, torch.Tensor) else seg_b
+    ux, uy = bx - ax, by - ay  # gate direction
     px, py = start[..., 0] - ax, start[..., 1] - ay
     qx, qy = end[..., 0] - ax, end[..., 1] - ay
     dx, dy = qx - px, qy - py  # the ship's displacement
@@ -170,31 +308,53 @@ def outside_field(position: torch.Tensor, params: ShipParams) -> torch.Tensor:
     return ((position < 0) | (position > params.field_size)).any(-1)
 
 
-def gate_bearing_error(state: torch.Tensor, params: ShipParams) -> torch.Tensor:
-    """Heading error towards the gate centre, wrap(bearing - theta), in [-pi, pi)."""
-    gx, gy = params.gate_centre
+def gate_bearing_error(state: torch.Tensor, params: ShipParams,
+                       gate: torch.Tensor | None = None) -> torch.Tensor:
+    """Heading error towards the gate centre, wrap(bearing - theta), in [-pi, pi); ``gate``
+    [..., 4] (ax, ay, bx, by) per ship, or the paper's gate of ``params``."""
+    if gate is None:
+        gx, gy = params.gate_centre
+    else:
+        gx, gy = 0.5 * (gate[..., 0] + gate[..., 2]), 0.5 * (gate[..., 1] + gate[..., 3])
     bearing = torch.atan2(gx - state[..., 0], gy - state[..., 1])
     return wrap_angle(bearing - state[..., 2])
 
 
-def paper_reward(state: torch.Tensor, params: ShipParams) -> torch.Tensor:
+def paper_reward(state: torch.Tensor, params: ShipParams,
+                 gate: torch.Tensor | None = None) -> torch.Tensor:
     """Equation (2): exp(-(angle / pi)^2) on the given (post-step) state; in [e^-1, 1]."""
-    return torch.exp(-((gate_bearing_error(state, params) / math.pi) ** 2))
+    return torch.exp(-((gate_bearing_error(state, params, gate) / math.pi) ** 2))
 
 
-def transition(state: torch.Tensor, action: torch.Tensor, params: ShipParams) -> StepResult:
+def transition(
+    state: torch.Tensor,
+    action: torch.Tensor,
+    params: ShipParams,
+    current: torch.Tensor | None = None,
+    gate: torch.Tensor | None = None,
+) -> StepResult:
     """Advance ships one step: clip the action, integrate, detect the gate and the walls.
 
     Args:
         state: [..., 4] (x, y, theta, theta_dot).
         action: [..., 1] or [...] desired turning rate in rad/s (clipped to the bound).
+        current: [..., 2] water current (c_x, c_y) in m/s, or None (no current). With one,
+            the result carries the ground velocity of the step (displacement / D).
+        gate: [..., 4] (ax, ay, bx, by) the gate each ship steers for, or None (the paper's
+            gate of ``params``); the reward is taken towards its centre.
     """
     rate = clip_action(action, params)
     if rate.shape == state.shape[:-1] + (1,):
         rate = rate.squeeze(-1)
-    next_state = euler_step(state, rate, params)
-    gate_passed = crosses_segment(
-        state[..., :2], next_state[..., :2], params.gate_start, params.gate_end
-    )
+    next_state = euler_step(state, rate, params, current)
+    if gate is None:
+        seg_a, seg_b = params.gate_start, params.gate_end
+    else:
+        seg_a, seg_b = gate[..., :2], gate[..., 2:]
+    gate_passed = crosses_segment(state[..., :2], next_state[..., :2], seg_a, seg_b)
     out_of_bounds = outside_field(next_state[..., :2], params) & ~gate_passed
-    return StepResult(next_state, gate_passed, out_of_bounds, paper_reward(next_state, params))
+    ground = None
+    if current is not None:  # displacement / D, written as the velocity it integrates
+        ground = ground_velocity(state[..., 2], current, params)
+    return StepResult(next_state, gate_passed, out_of_bounds,
+                      paper_reward(next_state, params, gate), ground)

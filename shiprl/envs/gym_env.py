@@ -7,20 +7,30 @@ Registered as ``shiprl/ShipSteering-v0`` on ``import shiprl``::
 
 Observation ``[x, y, theta, theta_dot]`` (float32, SI units), action ``[r]`` in rad/s within
 +-pi/12. ``info`` carries ``"success"`` (the gate was passed) and ``"out_of_bounds"``.
+
+With a current or a course (``params=ShipParams(current=..., course=...)``) the observation
+follows :func:`shiprl.envs.task.observation_layout`, ``info`` adds the episode's ``"current"``
+and the course's ``"target_gate"`` and ``"gates_passed"``, and ``reset`` takes
+``options={"state": [...], "current": [c_x, c_y]}``.
 """
 
 from __future__ import annotations
-
-import math
 
 import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
 
-from shiprl.envs.dynamics import ShipParams, transition
+from shiprl.envs.dynamics import ShipParams
 from shiprl.envs.rewards import RewardParams, step_reward
-from shiprl.envs.ship_env import INITS, sample_starts, validated_starts
+from shiprl.envs.ship_env import INITS, ShipSteeringEnv, sample_starts, validated_starts
+from shiprl.envs.task import (
+    course_step,
+    observe,
+    sample_courses,
+    sample_currents,
+    start_ground_velocity,
+)
 
 
 class ShipSteeringGymEnv(gym.Env):
@@ -51,17 +61,14 @@ class ShipSteeringGymEnv(gym.Env):
         self.init = init
         self.render_mode = render_mode
         p = self.params
-        margin = p.speed * p.dt
+        # the same bounds as the TorchRL environment's observation spec
+        spec = ShipSteeringEnv(1, params=p).observation_spec["observation"]
         self.observation_space = spaces.Box(
-            low=np.array([-margin, -margin, -math.pi, -p.max_rate], dtype=np.float32),
-            high=np.array(
-                [p.field_size + margin, p.field_size + margin, math.pi, p.max_rate],
-                dtype=np.float32,
-            ),
-            dtype=np.float32,
+            low=spec.space.low[0].numpy(), high=spec.space.high[0].numpy(), dtype=np.float32
         )
         self.action_space = spaces.Box(-p.max_rate, p.max_rate, shape=(1,), dtype=np.float32)
         self._state = torch.zeros(1, 4)
+        self._current = self._ground = self._course = self._passed = None
         self._steps = 0
         self._path: list[tuple[float, float]] = []
         self._generator = torch.Generator()
@@ -73,7 +80,8 @@ class ShipSteeringGymEnv(gym.Env):
         elif not hasattr(self, "_seeded"):
             self._generator.manual_seed(int(self.np_random.integers(2**31)))
         self._seeded = True
-        state = (options or {}).get("state")
+        options = options or {}
+        state = options.get("state")
         if state is not None:
             state = np.asarray(state, dtype=np.float32).reshape(-1)
             if state.shape != (4,) or not np.isfinite(state).all():
@@ -89,23 +97,59 @@ class ShipSteeringGymEnv(gym.Env):
             )
         else:
             self._state = sample_starts(1, self.init, self.params, self._generator)
+        p = self.params
+        if p.has_current:  # drawn after the state, as in ShipSteeringEnv
+            self._current = sample_currents(1, p, self._generator)
+            if options.get("current") is not None:
+                given = np.asarray(options["current"], dtype=np.float32).reshape(-1)
+                if given.shape != (2,):
+                    raise ValueError(f"options['current']={given.tolist()} is invalid: "
+                                     "expected two numbers c_x, c_y in m/s")
+                self._current = validated_starts(
+                    torch.cat((self._state, torch.from_numpy(given.copy()).reshape(1, 2)), -1),
+                    p, 1, name="options['current']")[:, 4:]
+            self._ground = start_ground_velocity(self._state, self._current, p)
+        elif options.get("current") is not None:
+            raise ValueError("options['current'] is invalid for this task: it has no current "
+                             "(params.current.max_speed = 0)")
+        if p.has_course:
+            self._course = sample_courses(1, p, self._generator)
+            self._passed = torch.zeros(1, dtype=torch.int64)
         self._steps = 0
         self._path = [tuple(self._state[0, :2].tolist())]
-        return self._state[0].numpy().copy(), {"success": False, "out_of_bounds": False}
+        return self._observation(), self._info(False, False)
+
+    def _observation(self) -> np.ndarray:
+        obs = observe(self._state, self.params, self._ground, self._course, self._passed)
+        return obs[0].numpy().copy()
+
+    def _info(self, success: bool, out: bool) -> dict:
+        info = {"success": success, "out_of_bounds": out}
+        if self.params.has_current:
+            info["current"] = self._current[0].numpy().copy()
+        if self.params.has_course:
+            passed = int(self._passed[0])
+            info["gates_passed"] = passed
+            info["target_gate"] = min(passed, self.params.num_gates - 1)
+            info["course"] = self._course[0].numpy().copy()
+        return info
 
     def step(self, action):
         action = torch.as_tensor(np.asarray(action, dtype=np.float32).reshape(1, 1))
-        result = transition(self._state, action, self.params)
+        stepped = course_step(self._state, action, self.params, self._current, self._course,
+                              self._passed)
+        result = stepped.result
         reward = float(step_reward(result, self.reward_params)[0])
         self._state = result.next_state
+        self._ground = result.ground_velocity
+        self._passed = stepped.target
         self._steps += 1
         self._path.append(tuple(self._state[0, :2].tolist()))
-        success = bool(result.gate_passed[0])
-        out = bool(result.out_of_bounds[0])
+        success = bool(stepped.success[0])
+        out = bool(stepped.out_of_bounds[0])
         terminated = success or out
-        truncated = (not terminated) and self._steps >= self.params.max_steps
-        info = {"success": success, "out_of_bounds": out}
-        return self._state[0].numpy().copy(), reward, terminated, truncated, info
+        truncated = (not terminated) and self._steps >= self.params.episode_steps
+        return self._observation(), reward, terminated, truncated, self._info(success, out)
 
     def render(self):
         if self.render_mode != "rgb_array":

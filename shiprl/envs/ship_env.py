@@ -15,6 +15,13 @@ Keys (all with leading batch dimension ``[N]``):
 - ``success`` and ``out_of_bounds`` bool ``[N, 1]``: why an episode ended, for counting.
 - ``step_count`` int64 ``[N, 1]``: steps since the ship's last reset.
 
+With a water current (``params.current.max_speed > 0``) the observation gains the ground
+velocity (u, v) and the tensordict carries the episode's ``current`` ``[N, 2]`` (not observed,
+for evaluation and figures); with a course (``params.course``) the observation gains the ends
+of the target gate and the next one, and the tensordict carries ``course`` ``[N, K, 4]``,
+``target_gate`` and ``gates_passed`` ``[N, 1]``. The layout is
+:func:`shiprl.envs.task.observation_layout`; the state is always ``observation[..., :4]``.
+
 Reset options: ``init="fixed"`` (the paper's start (50, 50, pi/2, 0)) or ``"random"``
 (uniform over the field, heading and turning rate); or pass ``"start_state"`` ``[N, 4]`` in
 the reset tensordict (see :meth:`ShipSteeringEnv.reset_to`) to start from given states.
@@ -29,8 +36,17 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from shiprl.envs.dynamics import ShipParams, transition, wrap_angle
+from shiprl.envs.dynamics import ShipParams, wrap_angle
 from shiprl.envs.rewards import RewardParams, step_reward
+from shiprl.envs.task import (
+    course_step,
+    observation_layout,
+    observe,
+    sample_courses,
+    sample_currents,
+    start_ground_velocity,
+    start_layout,
+)
 
 INITS = ("fixed", "random")
 FIXED_START = (50.0, 50.0, math.pi / 2, 0.0)
@@ -61,18 +77,32 @@ def sample_starts(
 def validated_starts(
     given, params: ShipParams, n: int, dtype=torch.float32, device=None, name="start_state"
 ) -> torch.Tensor:
-    """Given start states as a ``[n, 4]`` tensor, theta wrapped to [-pi, pi).
+    """Given start states as a ``[n, 4]`` tensor, theta wrapped to [-pi, pi); with a current,
+    ``[n, 6]`` rows (the state, then the current c_x, c_y in m/s) are accepted too.
 
-    Raises ``ValueError`` for a wrong shape, a non-finite value, a position outside the field
-    or a turning rate beyond the bound.
+    Raises ``ValueError`` for a wrong shape, a non-finite value, a position outside the field,
+    a turning rate beyond the bound or a current faster than ``params.current.max_speed``.
     """
     p = params
     given = torch.as_tensor(given, dtype=dtype, device=device)
-    if given.shape != (n, 4):
+    widths = (4, 6) if p.has_current else (4,)
+    if given.dim() != 2 or given.shape[0] != n or given.shape[1] not in widths:
+        columns = " or ".join(f"({n}, {w})" for w in widths)
         raise ValueError(
-            f"{name} has shape {tuple(given.shape)}: expected ({n}, 4) rows of "
-            "(x, y, theta, theta_dot)"
+            f"{name} has shape {tuple(given.shape)}: expected {columns} rows of "
+            f"({', '.join(start_layout(p)[:widths[-1]])})"
         )
+    current = None
+    if given.shape[1] == 6:
+        given, current = given[:, :4], given[:, 4:]
+        speed = current.norm(dim=-1)
+        fast = ~torch.isfinite(speed) | (speed > p.current.max_speed + 1e-5)
+        if bool(fast.any()):
+            row = int(fast.nonzero()[0])
+            raise ValueError(
+                f"{name} row {row} current = {current[row].tolist()} is invalid: expected a "
+                f"finite current of at most env.current.max_speed = {p.current.max_speed} m/s"
+            )
     x, y, theta, rate = given.unbind(-1)
     inside = (x >= 0) & (x <= p.field_size) & (y >= 0) & (y <= p.field_size)
     ok = torch.isfinite(given).all(-1) & inside & (rate.abs() <= p.max_rate + 1e-6)
@@ -84,7 +114,8 @@ def validated_starts(
         )
     # wrap only what lies outside [-pi, pi): wrapping rounds, and in-range values stay exact
     theta = torch.where((theta >= -math.pi) & (theta < math.pi), theta, wrap_angle(theta))
-    return torch.stack((x, y, theta, rate.clamp(-p.max_rate, p.max_rate)), -1)
+    state = torch.stack((x, y, theta, rate.clamp(-p.max_rate, p.max_rate)), -1)
+    return state if current is None else torch.cat((state, current), -1)
 
 
 class ShipSteeringEnv(EnvBase):
@@ -134,18 +165,37 @@ class ShipSteeringEnv(EnvBase):
     def _make_specs(self) -> None:
         p, n, dev, dt = self.params, self.batch_size, self.device, self.dtype
         margin = p.speed * p.dt  # a ship may end its last step just outside the field
-        low = torch.tensor([-margin, -margin, -math.pi, -p.max_rate], dtype=dt)
-        high = torch.tensor(
-            [p.field_size + margin, p.field_size + margin, math.pi, p.max_rate], dtype=dt
-        )
+        low = [-margin, -margin, -math.pi, -p.max_rate]
+        high = [p.field_size + margin, p.field_size + margin, math.pi, p.max_rate]
+        if p.has_current:
+            margin += p.current.max_speed * p.dt
+            low[:2], high[:2] = [-margin] * 2, [p.field_size + margin] * 2
+            fastest = p.speed + p.current.max_speed
+            low, high = low + [-fastest] * 2, high + [fastest] * 2
+        if p.has_course:
+            low, high = low + [0.0] * 8, high + [p.field_size] * 8
+        width = len(low)
+        low, high = torch.tensor(low, dtype=dt), torch.tensor(high, dtype=dt)
         flag = Bounded(0, 1, shape=(*n, 1), dtype=torch.bool, device=dev)
+        extra = {}
+        if p.has_current:
+            extra["current"] = Unbounded(shape=(*n, 2), dtype=dt, device=dev)
+        if p.has_course:
+            k = p.num_gates
+            extra["course"] = Bounded(0, p.field_size, shape=(*n, k, 4), dtype=dt, device=dev)
+            extra["target_gate"] = Bounded(0, k - 1, shape=(*n, 1), dtype=torch.int64,
+                                           device=dev)
+            extra["gates_passed"] = Bounded(0, k, shape=(*n, 1), dtype=torch.int64, device=dev)
         self.observation_spec = Composite(
             observation=Bounded(
-                low.expand(*n, 4), high.expand(*n, 4), shape=(*n, 4), dtype=dt, device=dev
+                low.expand(*n, width), high.expand(*n, width), shape=(*n, width), dtype=dt,
+                device=dev,
             ),
-            step_count=Bounded(0, p.max_steps, shape=(*n, 1), dtype=torch.int64, device=dev),
+            step_count=Bounded(0, p.episode_steps, shape=(*n, 1), dtype=torch.int64,
+                               device=dev),
             success=flag.clone(),
             out_of_bounds=flag.clone(),
+            **extra,
             shape=n,
             device=dev,
         )
@@ -161,52 +211,104 @@ class ShipSteeringEnv(EnvBase):
 
     # ------------------------------------------------------------------ reset
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        n = self.batch_size[0]
+        n, p, dev, dt = self.batch_size[0], self.params, self.device, self.dtype
         given = tensordict.get("start_state", None) if tensordict is not None else None
+        current = None
         if given is not None:
             starts = self._validated_starts(given)
+            if starts.shape[-1] == 6:
+                starts, current = starts[:, :4], starts[:, 4:]
         else:
-            starts = sample_starts(n, self.init, self.params, self._generator, self.device,
-                                   self.dtype)
-        steps = torch.zeros(n, 1, dtype=torch.int64, device=self.device)
+            starts = sample_starts(n, self.init, p, self._generator, dev, dt)
+        # drawn after the starts, in this order, from the same generator (same seed: same
+        # starts, currents and courses)
+        fresh = {}
+        if p.has_current:
+            drawn = sample_currents(n, p, self._generator, dev, dt)
+            fresh["current"] = drawn if current is None else current
+        if p.has_course:
+            fresh["course"] = sample_courses(n, p, self._generator, dev, dt)
+            fresh["gates_passed"] = torch.zeros(n, 1, dtype=torch.int64, device=dev)
+        fresh["state"] = starts
+        fresh["step_count"] = torch.zeros(n, 1, dtype=torch.int64, device=dev)
         mask = tensordict.get("_reset", None) if tensordict is not None else None
         if mask is not None and tensordict.get("observation", None) is not None:
             keep = ~mask.reshape(n, 1)
-            starts = torch.where(keep, tensordict.get("observation"), starts)
-            steps = torch.where(keep, tensordict.get("step_count"), steps)
-        false = torch.zeros(n, 1, dtype=torch.bool, device=self.device)
-        return TensorDict(
-            observation=starts,
-            step_count=steps,
+            old = {"state": tensordict.get("observation")[:, :4],
+                   **{k: tensordict.get(k) for k in fresh if k != "state"}}
+            for key, value in fresh.items():
+                shape = (n,) + (1,) * (value.dim() - 1)
+                fresh[key] = torch.where(keep.reshape(shape), old[key], value)
+        false = torch.zeros(n, 1, dtype=torch.bool, device=dev)
+        out = TensorDict(
+            step_count=fresh.pop("step_count"),
             success=false,
             out_of_bounds=false.clone(),
             done=false.clone(),
             terminated=false.clone(),
             truncated=false.clone(),
             batch_size=self.batch_size,
-            device=self.device,
+            device=dev,
         )
+        return self._observed(out, fresh, ground=None)
+
+    def _observed(self, out: TensorDictBase, parts: dict, ground) -> TensorDictBase:
+        """Write the observation (and the task's hidden keys) of ``parts`` into ``out``."""
+        p = self.params
+        state = parts["state"]
+        if p.has_current:
+            out.set("current", parts["current"])
+            if ground is None:
+                ground = start_ground_velocity(state, parts["current"], p)
+        target = None
+        if p.has_course:
+            passed = parts["gates_passed"]
+            target = passed.squeeze(-1)
+            out.set("course", parts["course"])
+            out.set("gates_passed", passed)
+            out.set("target_gate", passed.clamp(max=p.num_gates - 1))
+        out.set("observation", observe(state, p, ground, parts.get("course"), target))
+        return out
 
     def _validated_starts(self, given: torch.Tensor) -> torch.Tensor:
         return validated_starts(given, self.params, self.batch_size[0], self.dtype, self.device)
 
+    @property
+    def observation_layout(self) -> tuple[str, ...]:
+        """The names of the observation's entries, in order."""
+        return observation_layout(self.params)
+
     def reset_to(self, states: torch.Tensor) -> TensorDictBase:
-        """Reset every ship to the given start states ``[N, 4]`` (x, y, theta, theta_dot)."""
+        """Reset every ship to the given start states ``[N, 4]`` (x, y, theta, theta_dot), or
+        with a current ``[N, 6]`` (then c_x, c_y in m/s; 4 columns draw the currents)."""
         states = self._validated_starts(states)  # a wrong shape is a ValueError, not a TD error
         return self.reset(TensorDict(start_state=states, batch_size=self.batch_size,
                                      device=self.device))
 
     # ------------------------------------------------------------------ step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        state = tensordict.get("observation")
+        p = self.params
+        observation = tensordict.get("observation")
+        state = observation[:, :4] if observation.shape[-1] != 4 else observation
         action = tensordict.get("action").to(state.dtype)  # a float64 action must not leak
-        result = transition(state, action, self.params)
+        current = tensordict.get("current") if p.has_current else None
+        course = tensordict.get("course") if p.has_course else None
+        passed = tensordict.get("gates_passed").squeeze(-1) if p.has_course else None
+        stepped = course_step(state, action, p, current, course, passed)
+        result = stepped.result
         steps = tensordict.get("step_count") + 1
-        success = result.gate_passed.unsqueeze(-1)
-        out = result.out_of_bounds.unsqueeze(-1)
+        success = stepped.success.unsqueeze(-1)
+        out = stepped.out_of_bounds.unsqueeze(-1)
         terminated = success | out
-        truncated = (steps >= self.params.max_steps) & ~terminated
+        truncated = (steps >= p.episode_steps) & ~terminated
         reward = step_reward(result, self.reward_params).unsqueeze(-1)
+        if p.has_current or p.has_course:
+            parts = {"state": result.next_state, "current": current, "course": course,
+                     "gates_passed": None if passed is None else stepped.target.unsqueeze(-1)}
+            td = TensorDict(step_count=steps, success=success, out_of_bounds=out,
+                            reward=reward, done=terminated | truncated, terminated=terminated,
+                            truncated=truncated, batch_size=self.batch_size, device=self.device)
+            return self._observed(td, parts, result.ground_velocity)
         return TensorDict(
             observation=result.next_state,
             step_count=steps,

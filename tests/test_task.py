@@ -1,0 +1,307 @@
+"""Currents and courses (SPEC.md, "Beyond the paper"): golden data in both environments, the
+paper's task unchanged with the options off, drawing, order of gates and the bonus."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from conftest import DATA
+from tensordict import TensorDict
+
+from shiprl.envs import RewardParams, ShipParams, ShipSteeringEnv, transition
+from shiprl.envs.dynamics import SLALOM_GATES, CourseParams, CurrentParams
+from shiprl.envs.gym_env import ShipSteeringGymEnv
+from shiprl.envs.task import observation_layout, sample_courses, sample_currents
+
+CURRENT = ShipParams(current=CurrentParams(max_speed=2.0))
+SLALOM = ShipParams(course=CourseParams(name="slalom"))
+FIXED = [50.0, 50.0, math.pi / 2, 0.0]
+
+
+def _golden(name: str) -> np.ndarray:
+    return np.genfromtxt(DATA / name, delimiter=",", names=True, dtype=np.float64)
+
+
+def _angle_diff(a, b):
+    return np.remainder(np.asarray(a) - np.asarray(b) + math.pi, 2 * math.pi) - math.pi
+
+
+def _cols(raw, names):
+    return np.stack([raw[n] for n in names], -1)
+
+
+def _step_env(env: ShipSteeringEnv, td, action: float):
+    td["action"] = torch.tensor([[action]], dtype=torch.float32)
+    out = env.step(td)["next"]
+    return out, out.exclude("reward", "done", "terminated", "truncated")
+
+
+# ----------------------------------------------------------------------------- golden: currents
+def test_current_step_golden_torchrl():
+    raw = _golden("current_step.csv")
+    n = len(raw)
+    env = ShipSteeringEnv(n, params=CURRENT)
+    starts = _cols(raw, ["x", "y", "theta", "theta_dot", "current_x", "current_y"])
+    td = env.reset_to(torch.tensor(starts, dtype=torch.float32))
+    td["action"] = torch.tensor(raw["action"], dtype=torch.float32).reshape(n, 1)
+    nxt = env.step(td)["next"]
+    obs = nxt["observation"].double().numpy()
+    np.testing.assert_allclose(obs[:, :2], _cols(raw, ["next_x", "next_y"]), atol=1e-4, rtol=0)
+    assert np.abs(_angle_diff(obs[:, 2], raw["next_theta"])).max() < 1e-6
+    np.testing.assert_allclose(obs[:, 3], raw["next_theta_dot"], atol=1e-6, rtol=0)
+    np.testing.assert_allclose(obs[:, 4:6], _cols(raw, ["ground_u", "ground_v"]), atol=1e-4,
+                               rtol=0)
+    np.testing.assert_array_equal(nxt["success"].squeeze(-1).numpy(), raw["gate_passed"] == 1)
+    np.testing.assert_array_equal(nxt["out_of_bounds"].squeeze(-1).numpy(),
+                                  raw["out_of_bounds"] == 1)
+    assert raw["gate_passed"].sum() >= 1 and raw["out_of_bounds"].sum() >= 1  # not vacuous
+    # the current stays the given one and is not in the observation
+    np.testing.assert_allclose(nxt["current"].numpy(), starts[:, 4:], atol=1e-6)
+
+
+def test_current_step_golden_gymnasium():
+    raw = _golden("current_step.csv")
+    env = ShipSteeringGymEnv(params=CURRENT)
+    for row in raw[::7]:  # every 7th row: the gymnasium env steps one ship at a time
+        obs, info = env.reset(seed=0, options={
+            "state": [row["x"], row["y"], row["theta"], row["theta_dot"]],
+            "current": [row["current_x"], row["current_y"]]})
+        np.testing.assert_allclose(info["current"], [row["current_x"], row["current_y"]],
+                                   atol=1e-6)
+        obs, _, terminated, _, info = env.step([row["action"]])
+        np.testing.assert_allclose(obs[:2], [row["next_x"], row["next_y"]], atol=1e-4, rtol=0)
+        assert abs(_angle_diff(obs[2], row["next_theta"])) < 1e-6
+        np.testing.assert_allclose(obs[4:6], [row["ground_u"], row["ground_v"]], atol=1e-4)
+        assert info["success"] == bool(row["gate_passed"])
+        assert info["out_of_bounds"] == bool(row["out_of_bounds"])
+
+
+def _current_episode_start(raw):
+    # the episode's current: 1.5 m/s towards 2.4 rad
+    current = [1.5 * math.sin(2.4), 1.5 * math.cos(2.4)]
+    return current
+
+
+def test_current_episode_golden_both_envs():
+    raw = _golden("current_episode.csv")
+    current = _current_episode_start(raw)
+    # the CSV's first ground velocity is V (sin theta, cos theta) + c: the current is the one
+    np.testing.assert_allclose([raw["ground_u"][0] - 3.0, raw["ground_v"][0]], current,
+                               atol=1e-9)
+    env = ShipSteeringEnv(1, params=CURRENT)
+    td = env.reset_to(torch.tensor([FIXED + current]))
+    gym_env = ShipSteeringGymEnv(params=CURRENT)
+    gym_obs, _ = gym_env.reset(options={"state": FIXED, "current": current})
+    np.testing.assert_allclose(td["observation"][0, 4:].numpy(),
+                               [raw["ground_u"][0], raw["ground_v"][0]], atol=1e-5)
+    positions, gym_positions, grounds = [], [], []
+    for t, action in enumerate(raw["action"]):
+        nxt, td = _step_env(env, td, float(action))
+        gym_obs, _, gym_done, _, gym_info = gym_env.step([action])
+        positions.append(nxt["observation"][0, :2].numpy())
+        gym_positions.append(gym_obs[:2])
+        grounds.append(nxt["observation"][0, 4:6].numpy())
+        done = bool(nxt["done"])
+        assert done == (t == len(raw) - 1) == gym_done, f"episode ended at step {t}"
+        if done:
+            assert bool(nxt["success"]) and gym_info["success"]
+    expected = _cols(raw, ["next_x", "next_y"])
+    np.testing.assert_allclose(np.array(positions), expected, atol=0.1, rtol=0)
+    np.testing.assert_allclose(np.array(gym_positions), expected, atol=0.1, rtol=0)
+    np.testing.assert_allclose(np.array(grounds), _cols(raw, ["next_ground_u", "next_ground_v"]),
+                               atol=1e-3)
+    assert len(raw) == 2398 and raw["gate_passed"][-1] == 1
+
+
+# ----------------------------------------------------------------------------- golden: slalom
+def test_slalom_episode_golden_both_envs():
+    raw = _golden("slalom_episode.csv")
+    env = ShipSteeringEnv(1, params=SLALOM)
+    td = env.reset_to(torch.tensor([FIXED]))
+    gym_env = ShipSteeringGymEnv(params=SLALOM)
+    gym_obs, gym_info = gym_env.reset(options={"state": FIXED})
+    passed_at, gym_passed_at, positions = [], [], []
+    for t, action in enumerate(raw["action"]):
+        target = int(raw["target_gate"][t])
+        assert int(td["target_gate"]) == target == gym_info["target_gate"]
+        # the observation carries the target gate's ends, then the next one's
+        gates = SLALOM_GATES[target] + SLALOM_GATES[min(target + 1, 2)]
+        np.testing.assert_allclose(td["observation"][0, 4:].numpy(), gates)
+        np.testing.assert_allclose(gym_obs[4:], gates)
+        before = int(td["gates_passed"])
+        nxt, td = _step_env(env, td, float(action))
+        gym_obs, _, gym_done, _, gym_info = gym_env.step([action])
+        positions.append(nxt["observation"][0, :2].numpy())
+        if int(nxt["gates_passed"]) > before:
+            passed_at.append(t)
+        if gym_info["gates_passed"] > before:
+            gym_passed_at.append(t)
+        assert bool(nxt["done"]) == (t == len(raw) - 1) == gym_done
+    np.testing.assert_allclose(np.array(positions), _cols(raw, ["next_x", "next_y"]), atol=0.1,
+                               rtol=0)
+    expected = list(np.flatnonzero(raw["gate_passed"] == 1))
+    assert passed_at == gym_passed_at == expected == [488, 1275, 2044]
+    assert bool(nxt["success"]) and int(nxt["gates_passed"]) == 3
+
+
+# ----------------------------------------------------------------------------- the paper's task
+def test_options_off_is_the_paper_step_bit_for_bit(one_step):
+    """With the current at 0 and the paper's course, the environment computes exactly the
+    paper's transition: same observation layout, same bits."""
+    off = ShipParams(current=CurrentParams(0.0), course=CourseParams("paper"))
+    assert observation_layout(off) == ("x", "y", "theta", "theta_dot")
+    n = len(one_step["action"])
+    env = ShipSteeringEnv(n, params=off)
+    state = torch.tensor(one_step["state"], dtype=torch.float32)
+    td = env.reset_to(state)
+    td["action"] = torch.tensor(one_step["action"], dtype=torch.float32).reshape(n, 1)
+    nxt = env.step(td)["next"]
+    expected = transition(state, td["action"], ShipParams())
+    assert torch.equal(nxt["observation"], expected.next_state)
+    assert set(nxt.keys()) == set(ShipSteeringEnv(n).step(td.clone())["next"].keys())
+    assert "current" not in nxt.keys() and "course" not in nxt.keys()
+
+
+# ----------------------------------------------------------------------------- drawing
+def test_current_is_constant_in_an_episode_and_redrawn_at_each_reset():
+    env = ShipSteeringEnv(64, init="random", params=CURRENT, seed=3)
+    td = env.reset()
+    first = td["current"].clone()
+    speed = first.norm(dim=-1)
+    assert float(speed.max()) <= 2.0 + 1e-6 and float(speed.max()) > 1.0
+    td = env.rollout(30, tensordict=td, auto_reset=False, break_when_any_done=False)
+    sailing = ~td["next", "done"].squeeze(-1).any(-1)  # ships whose episode went on
+    assert int(sailing.sum()) > 50
+    assert torch.equal(td["next", "current"][sailing],
+                       first[sailing].unsqueeze(1).expand(-1, 30, 2))
+    again = env.reset()["current"]
+    assert not torch.allclose(again, first)
+    # partial reset: only the masked ships draw a new current
+    td = env.reset()
+    before = td["current"].clone()
+    mask = torch.zeros(64, 1, dtype=torch.bool)
+    mask[::2] = True
+    td["_reset"] = mask
+    after = env.reset(td)["current"]
+    assert torch.equal(after[1::2], before[1::2])
+    assert not torch.allclose(after[::2], before[::2])
+
+
+def test_same_seed_same_currents_and_courses():
+    params = ShipParams(current=CurrentParams(2.0), course=CourseParams("random", num_gates=3))
+    one = ShipSteeringEnv(16, init="random", params=params, seed=7).reset()
+    two = ShipSteeringEnv(16, init="random", params=params, seed=7).reset()
+    other = ShipSteeringEnv(16, init="random", params=params, seed=8).reset()
+    for key in ("observation", "current", "course"):
+        assert torch.equal(one[key], two[key])
+        assert not torch.equal(one[key], other[key])
+
+
+def test_current_draws_are_uniform_in_speed_and_direction():
+    currents = sample_currents(20000, CURRENT, torch.Generator().manual_seed(0))
+    speed = currents.norm(dim=-1)
+    direction = torch.atan2(currents[:, 0], currents[:, 1])
+    assert abs(float(speed.mean()) - 1.0) < 0.02  # uniform in [0, 2]
+    assert abs(float((direction > 0).float().mean()) - 0.5) < 0.02
+    assert abs(float((direction.abs() < math.pi / 2).float().mean()) - 0.5) < 0.02
+
+
+def test_random_courses_follow_the_rules():
+    params = ShipParams(course=CourseParams("random", num_gates=4))
+    courses = sample_courses(2000, params, torch.Generator().manual_seed(1))
+    assert courses.shape == (2000, 4, 4)
+    centres = 0.5 * (courses[..., :2] + courses[..., 2:])
+    assert float(centres.min()) >= 150 and float(centres.max()) <= 850
+    length = (courses[..., 2:] - courses[..., :2]).norm(dim=-1)
+    torch.testing.assert_close(length, torch.full_like(length, 100.0))
+    spacing = (centres[:, 1:] - centres[:, :-1]).norm(dim=-1)
+    assert float(spacing.min()) >= 250.0
+
+
+# ----------------------------------------------------------------------------- gates in order
+def _one_ship(params, state, reward=None):
+    env = ShipSteeringEnv(1, params=params, reward=reward)
+    return env, env.reset_to(torch.tensor([state]))
+
+
+def test_crossing_a_gate_other_than_the_target_does_nothing():
+    # sailing north along x = 550 crosses the slalom's second gate (500..600 at y = 600)
+    # while the target is still the first one
+    env, td = _one_ship(SLALOM, [550.0, 597.0, 0.0, 0.0], RewardParams(success_bonus=100.0))
+    rewards = []
+    for _ in range(10):  # 0.6 m a step
+        nxt, td = _step_env(env, td, 0.0)
+        rewards.append(float(nxt["reward"]))
+    assert float(td["observation"][0, 1]) > 600  # it crossed y = 600
+    assert int(td["gates_passed"]) == 0 and not bool(nxt["done"])
+    assert max(rewards) <= 1.0  # no bonus
+
+
+def test_gates_count_in_order_and_the_bonus_is_paid_once_per_gate():
+    course = ShipParams(course=CourseParams("custom", gates=[[0, 500, 1000, 500],
+                                                             [0, 520, 1000, 520]]))
+    env, td = _one_ship(course, [500.0, 490.0, 0.0, 0.0], RewardParams(success_bonus=100.0))
+    bonuses = []
+    for _ in range(60):  # 0.6 m a step
+        nxt, td = _step_env(env, td, 0.0)
+        bonuses.append(float(nxt["reward"]) > 50)
+        if bool(nxt["done"]):
+            break
+    assert sum(bonuses) == 2 and bool(nxt["success"]) and int(nxt["gates_passed"]) == 2
+    # sailing back and forth over the first gate pays it once: after passing it the target
+    # is the second gate
+    env, td = _one_ship(course, [500.0, 499.0, 0.0, 0.0], RewardParams(success_bonus=100.0))
+    nxt, td = _step_env(env, td, 0.0)
+    nxt, td = _step_env(env, td, 0.0)
+    assert int(td["gates_passed"]) == 1
+    td["observation"][0, 1] = 500.4
+    td["observation"][0, 2] = math.pi  # turn about and cross the first gate again, southwards
+    nxt, td = _step_env(env, td, 0.0)
+    assert float(td["observation"][0, 1]) < 500 and float(nxt["reward"]) <= 1.0
+    assert int(td["gates_passed"]) == 1
+
+
+def test_time_limit_scales_with_the_gates():
+    env = ShipSteeringEnv(1, params=ShipParams(max_steps=7, course=CourseParams("slalom")))
+    td = env.reset_to(torch.tensor([[500.0, 300.0, 0.0, 0.0]]))
+    steps = 0
+    while steps < 30:
+        nxt, td = _step_env(env, td, 0.2)
+        steps += 1
+        if bool(nxt["done"]):
+            break
+    assert steps == 21 and bool(nxt["truncated"]) and not bool(nxt["terminated"])
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"current": {"max_speed": -1.0}}, "max_speed=-1.0"),
+    ({"course": {"name": "custom", "gates": []}}, "gates=\\[\\]"),
+    ({"course": {"name": "custom", "gates": [[0, 0, 1200, 0]]}}, "gates\\[0\\]"),
+    ({"course": {"name": "custom", "gates": [[0, 0, 10, 0], [0, 0, 10, 0]]}}, "gates\\[1\\]"),
+    ({"course": {"name": "custom", "gates": [[5, 5, 5, 5]]}}, "distinct ends"),
+    ({"course": {"name": "zigzag"}}, "name='zigzag'"),
+    ({"course": {"name": "random", "num_gates": 0}}, "num_gates=0"),
+])
+def test_bad_task_values_are_refused(bad, match):
+    with pytest.raises(ValueError, match=match):
+        ShipParams(**bad)
+
+
+def test_given_current_faster_than_the_maximum_is_refused():
+    env = ShipSteeringEnv(1, params=CURRENT)
+    with pytest.raises(ValueError, match="at most env.current.max_speed"):
+        env.reset_to(torch.tensor([FIXED + [3.0, 0.0]]))
+    with pytest.raises(ValueError, match="no current"):
+        ShipSteeringGymEnv().reset(options={"current": [1.0, 0.0]})
+
+
+def test_tensordict_keys_of_a_course_with_current():
+    params = ShipParams(current=CurrentParams(1.0), course=CourseParams("slalom"))
+    env = ShipSteeringEnv(4, init="random", params=params)
+    td = env.reset()
+    assert td["observation"].shape == (4, 14)
+    assert td["course"].shape == (4, 3, 4) and td["target_gate"].shape == (4, 1)
+    assert isinstance(td, TensorDict) and td["current"].shape == (4, 2)
