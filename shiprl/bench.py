@@ -51,6 +51,7 @@ from shiprl.envs.ship_env import ShipSteeringEnv
 SECTIONS: dict[str, Callable[[argparse.Namespace], None]] = {}
 DEFAULT_SIZES = (1, 16, 1024, 65536, 1 << 20)
 MAX_COLLECTED = 65536  # the largest N whose rollout and Collector batch are timed
+MIN_COMPILED = 1024  # the smallest N whose compiled steps are timed
 
 
 def section(name: str):
@@ -240,10 +241,12 @@ def env_section(args: argparse.Namespace) -> None:
         if not big:
             runners.update(rollout=rollout_runner(n, steps), collector=collect)
         start = time.perf_counter()
-        runners["compiled step"] = compiled_step_runner(n, steps, compiled)
-        runners["compiled _step"] = compiled_step_runner(n, steps)
+        if n >= MIN_COMPILED:
+            runners["compiled step"] = compiled_step_runner(n, steps, compiled)
+            runners["compiled _step"] = compiled_step_runner(n, steps)
         runners["bare"] = bare_runner(n, steps)
-        runners["compiled bare"] = compiled_bare_runner(n, steps, compiled)
+        if n >= MIN_COMPILED:
+            runners["compiled bare"] = compiled_bare_runner(n, steps, compiled)
         try:
             rate = median_rates(runners, args.repeats)
         finally:
@@ -264,7 +267,7 @@ def env_section(args: argparse.Namespace) -> None:
                  "step, compiled transition", "step, compiled _step", "bare transition",
                  "compiled transition", "step/bare time"], rows)
     print(f"\nRollout and Collector are left out above N = {MAX_COLLECTED} (their batch of "
-          "N x T frames would take gigabytes).")
+          f"N x T frames would take gigabytes), the compiled runs below N = {MIN_COMPILED}.")
     print()
 
 
@@ -530,6 +533,15 @@ def optim_section(args: argparse.Namespace) -> None:
         "SAC (pipeline)": pipeline_update_runner("sac", steps),
         "DDPG (plain PyTorch)": plain_ddpg_runner(steps),
     }
+    compile_seconds = {}
+    if args.compile:
+        _quiet_dynamo()
+        for algo in ("ddpg", "naf"):
+            run = pipeline_update_runner(algo, steps, {"enabled": True})
+            start = time.perf_counter()
+            run()  # compiles
+            compile_seconds[algo] = time.perf_counter() - start
+            runners[f"{algo.upper()} (pipeline, compiled)"] = run
     present = {k: v for k, v in runners.items() if v is not None}
     before = torch.get_num_threads()
     gemms = ddpg_update_gemms()
@@ -559,8 +571,12 @@ def optim_section(args: argparse.Namespace) -> None:
                 + [f"{table[t]['DDPG (pipeline)'] / bounds[t][2]:.0%}"
                    for t in args.optim_threads])
     print_table(header, rows)
-    print("\nDDPG (pipeline) computes its two losses with one critic pass on the replay states "
-          "(shiprl.algorithms.fused), fewer FLOPs than the bound's DDPGLoss update counts.")
+    for algo, seconds in compile_seconds.items():
+        print(f"\n{algo.upper()} (pipeline, compiled): torch.compile of the update took "
+              f"{seconds:.0f} s (first 50 steps, one thread)", end="")
+    print("\n\nDDPG and TD3 (pipeline) compute their losses with one critic pass on the replay "
+          "states\n(shiprl.algorithms.fused): fewer FLOPs than the bound's DDPGLoss update "
+          "counts.")
     print()
 
 
@@ -610,6 +626,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--optim-threads", default="1,2",
                         type=lambda s: [int(v) for v in s.split(",") if v],
                         help="thread counts compared by the optim section (default: %(default)s)")
+    parser.add_argument("--compile", action="store_true",
+                        help="optim section: also time the torch.compile'd DDPG and NAF "
+                             "updates (about a minute of compiling each)")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch.set_num_threads (default 1)")
     args = parser.parse_args(argv)

@@ -1,0 +1,72 @@
+"""The benchmark's pieces: the FLOP count and bound, the SB3 runner (present or not), the
+compiled transition. No timing is asserted."""
+
+from __future__ import annotations
+
+import sys
+
+import pytest
+import torch
+
+from shiprl import bench
+from shiprl.compile import compiled_transition, transition_replaced
+from shiprl.envs import dynamics
+
+
+def test_ddpg_update_flops_count_every_product_of_ddpgloss():
+    gemms = bench.ddpg_update_gemms()
+    # 5 forward passes of 3 layers, value backward (3 weights, 2 inputs), actor backward
+    # through the critic (2 inputs) and the actor (3 weights, 2 inputs)
+    assert len(gemms) == 15 + 5 + 2 + 5
+    flops = sum(2 * m * k * n for _, m, k, n in gemms)
+    assert flops == 461_824_000
+    assert ("fwd", 256, 401, 300) in gemms and ("dw", 300, 256, 401) in gemms
+
+
+def test_flop_bound_is_the_inverse_of_the_summed_gemm_times():
+    gemms = [("fwd", 8, 4, 4), ("dx", 8, 4, 4), ("dw", 4, 8, 4)]
+    flops, gflops, bound = bench.flop_bound(gemms)
+    assert flops == 3 * 2 * 8 * 4 * 4
+    assert gflops > 0 and bound > 0
+    assert bound == pytest.approx(gflops * 1e9 / flops)  # updates/s = rate / FLOPs
+
+
+def test_sb3_runner_is_none_without_stable_baselines3(monkeypatch):
+    monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import raises ImportError
+    assert bench.sb3_update_runner("ddpg", 1) is None
+    assert "pip install .[bench]" in bench.SB3_MISSING
+
+
+@pytest.mark.parametrize("kind", ["ddpg", "td3"])
+def test_sb3_runner_trains_on_a_filled_buffer(kind):
+    pytest.importorskip("stable_baselines3")
+    run = bench.sb3_update_runner(kind, 2, batch=32, size=512)
+    assert run() == 2
+
+
+def test_transition_replaced_restores_the_environment_modules():
+    import shiprl.envs.ship_env  # noqa: F401  (the modules that import transition)
+
+    def fake(*args, **kwargs):
+        raise AssertionError
+
+    with transition_replaced(fake) as patched:
+        assert all(m.transition is fake for m in patched)
+    assert all(m.transition is dynamics.transition for m in patched)
+
+
+@pytest.mark.slow
+def test_compiled_transition_gives_the_eager_step():
+    params = dynamics.ShipParams()
+    g = torch.Generator().manual_seed(0)
+    state = torch.rand(4096, 4, generator=g) * torch.tensor([1000, 1000, 6.28, 0.5])
+    state[:, 2] -= 3.14
+    state[:, 3] -= 0.25
+    action = (torch.rand(4096, 1, generator=g) * 2 - 1) * 0.3
+    eager = dynamics.transition(state, action, params)
+    compiled = compiled_transition()(state, action, params)
+    for got, want in zip(compiled, eager, strict=True):
+        if want is None:
+            assert got is None
+        else:
+            torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-4)
