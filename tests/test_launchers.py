@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -29,6 +30,8 @@ SWEEP = [
     "trainer.figures=false",
     "threads=1",
 ]
+ROOT = Path(__file__).resolve().parents[1]
+IPV4 = re.compile(r"\b(?:\d{1,3}\.){3}\d{1,3}\b")
 SUBMITIT = "hydra_plugins.hydra_submitit_launcher"
 RAY = "hydra_plugins.hydra_ray_launcher"
 
@@ -167,13 +170,21 @@ def test_a_sweep_on_a_local_ray_runs_each_job_and_shuts_ray_down(tmp_path):
     sweep = tmp_path / "sweep"
     # Ray's socket paths must stay short: its session folder lives in a short temp folder.
     with tempfile.TemporaryDirectory(prefix="shiprl-ray-", dir="/tmp") as temp_dir:
+        # From the checkout (ray_local is shiprl's plugin; see tests/test_tune.py); HOME:
+        # where Ray keeps its token; RAY_ADDRESS: ray_local must not join another Ray.
         result = python("-m", "shiprl", "-m", *SWEEP, "hydra/launcher=ray_local",
                         "hydra.launcher.ray.init.num_cpus=2",
                         f"+hydra.launcher.ray.init._temp_dir={temp_dir}",
-                        f"hydra.sweep.dir={sweep}", cwd=tmp_path,
+                        f"hydra.sweep.dir={sweep}", cwd=ROOT,
                         env={"HOME": str(tmp_path), "RAY_ADDRESS": "127.0.0.1:1"})
         assert result.returncode == 0, result.stderr[-3000:]
-        assert "'_node_ip_address': '127.0.0.1'" in result.stdout + result.stderr
         assert "Started a local Ray instance" in result.stdout + result.stderr
         assert_two_finished_jobs(sweep)
         assert ray_processes(temp_dir) == []  # the driver's exit shut its Ray down
+        # Ray's processes addressed each other on the loopback only
+        addresses = set()
+        for log in Path(temp_dir).glob("session_*/logs/**/*"):
+            if log.is_file():
+                addresses |= set(IPV4.findall(log.read_text(errors="replace")))
+        assert "127.0.0.1" in addresses
+        assert {a for a in addresses if not a.startswith("127.")} == set()
