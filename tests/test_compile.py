@@ -178,3 +178,30 @@ def test_compiled_update_gives_the_eager_losses():
     for a, b in zip(learner.loss.state_dict().values(), twin.loss.state_dict().values(),
                     strict=True):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_compile_policy_is_the_policy_itself_unless_enabled():
+    _, learner, _ = _setup("ddpg")
+    policy = learner.collector_policy
+    from shiprl.compile import compile_policy
+
+    assert compile_policy(policy, None) is policy
+    assert compile_policy(policy, {"enabled": True, "policy": False}) is policy
+
+
+@pytest.mark.slow
+def test_compiled_collector_policy_gives_the_eager_actions():
+    """The OU-noisy DDPG policy, compiled: the same actions from the same seed."""
+    from shiprl.compile import compile_policy
+
+    _, learner, batch = _setup("ddpg")
+    td = batch[:16].select("observation").clone()
+    td["is_init"] = torch.ones(16, 1, dtype=torch.bool)  # the collector's InitTracker key
+    compiled = compile_policy(learner.collector_policy, {"enabled": True})
+    torch.manual_seed(0)
+    want = learner.collector_policy(td.clone())["action"]
+    torch.manual_seed(0)
+    # inductor draws its own random numbers unless told to fall back to torch's
+    with torch._inductor.config.patch(fallback_random=True):
+        got = compiled(td.clone())["action"]
+    torch.testing.assert_close(got, want)
