@@ -97,7 +97,7 @@ def test_the_hull_points_along_the_heading():
     np.testing.assert_allclose(bow, [100.0, 220.0], atol=1e-9)
 
 
-def test_the_command_writes_the_file_and_refuses_bad_options_in_one_line(tmp_path):
+def test_the_command_writes_the_file_and_refuses_bad_options_in_one_line(tmp_path, capsys):
     run_dir = run_folder(tmp_path)
     env = {**os.environ, "RL_WARNINGS": "False", "PYTHONWARNINGS": "ignore"}
     command = [sys.executable, "-m", "shiprl.animate"]
@@ -109,19 +109,21 @@ def test_the_command_writes_the_file_and_refuses_bad_options_in_one_line(tmp_pat
     assert ok.stdout.strip() == str(out) and out.is_file()
     with Image.open(out) as gif:
         assert gif.size == (200, 200) and gif.n_frames == 5  # steps 0, 25, 50, 75, 100
-    cases = [
+    from shiprl.animate import main  # the refusals, in-process (no torch start-up each)
+
+    for args, message in [
         ([str(tmp_path / "nowhere")], f"shiprl.animate: {tmp_path / 'nowhere'}: no such run "
                                       "folder"),
         ([str(run_dir), "-o", str(tmp_path / "a.avi")],
          f"shiprl.animate: --output={tmp_path / 'a.avi'} is invalid: expected a .gif or .mp4 "
          "file"),
-        ([str(run_dir), "--episodes", "0"], "--episodes=0 is invalid: expected an integer >= 1"),
-    ]
-    for args, message in cases:
-        bad = subprocess.run([*command, *args], cwd=ROOT, env=env, capture_output=True,
-                             text=True, timeout=300)
-        assert bad.returncode != 0 and "Traceback" not in bad.stderr
-        assert message in bad.stderr.strip().splitlines()[-1], bad.stderr
+    ]:
+        assert main(args) == 1
+        assert capsys.readouterr().err.strip() == message
+    with pytest.raises(SystemExit):
+        main([str(run_dir), "--episodes", "0"])
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.endswith("--episodes=0 is invalid: expected an integer >= 1")
 
 
 @pytest.mark.skipif(shutil.which("ffmpeg") is None, reason="ffmpeg is not installed (MP4)")

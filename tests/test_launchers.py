@@ -16,14 +16,14 @@ import pytest
 
 SWEEP = [
     "algo=ddpg,naf",
-    "collector.total_frames=2048",
-    "collector.frames_per_batch=512",
-    "collector.init_random_frames=512",
+    "collector.total_frames=1024",
+    "collector.frames_per_batch=256",
+    "collector.init_random_frames=256",
     "env.num_ships=4",
     "env.params.max_steps=200",
     "replay_buffer.storage.max_size=5000",
     "replay_buffer.batch_size=64",
-    "eval.every_frames=1024",
+    "eval.every_frames=512",
     "eval.validation_starts=8",
     "eval.test_starts=16",
     "trainer.progress_bar=false",
@@ -52,8 +52,8 @@ def assert_two_finished_jobs(sweep: Path) -> None:
     summaries = [json.loads((sweep / str(i) / "summary.json").read_text()) for i in range(2)]
     assert sorted(s["algo"] for s in summaries) == ["ddpg", "naf"]
     for s in summaries:
-        assert s["frames"] == 2048 and s["threads"] == 1
-        assert s["stop_reason"] == "collector.total_frames=2048 reached"
+        assert s["frames"] == 1024 and s["threads"] == 1
+        assert s["stop_reason"] == "collector.total_frames=1024 reached"
         assert 0.0 <= s["success_rate"] <= 1.0
     assert (sweep / "multirun.yaml").is_file()
 
@@ -67,8 +67,9 @@ def test_a_sweep_through_submitit_runs_each_job_and_the_report_reads_it(tmp_path
     assert result.returncode == 0, result.stderr[-3000:]
     assert_two_finished_jobs(sweep)
     assert len(list((sweep / ".submitit").iterdir())) >= 1  # submitit's job folders
-    report = python("-m", "shiprl.report", str(sweep), cwd=tmp_path)
-    assert report.returncode == 0, report.stderr[-3000:]
+    from shiprl.report import main as report  # python -m shiprl.report, in-process
+
+    assert report([str(sweep)]) == 0
     table = (sweep / "report.md").read_text()
     assert "| ddpg | random |" in table and "| naf | random |" in table
 

@@ -74,7 +74,7 @@ def test_onnxruntime_matches_the_torchscript_policy(tmp_path, algo):
     assert float(props["max_rate"]) == pytest.approx(math.pi / 12)
 
 
-def test_the_command_writes_policy_onnx_and_names_a_missing_policy(tmp_path):
+def test_the_command_writes_policy_onnx_and_names_a_missing_policy(tmp_path, capsys):
     run_dir = run_folder(tmp_path, "naf")
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     command = [sys.executable, "-m", "shiprl.onnx_export"]
@@ -85,11 +85,12 @@ def test_the_command_writes_policy_onnx_and_names_a_missing_policy(tmp_path):
     x = states(64, 4)
     torch.testing.assert_close(ort_rates(run_dir / "policy.onnx", x),
                                torch.jit.load(str(run_dir / "policy.pt"))(x), rtol=0, atol=1e-5)
-    missing = subprocess.run([*command, str(tmp_path / "nowhere")], cwd=ROOT, env=env,
-                             capture_output=True, text=True, timeout=300)
-    assert missing.returncode == 1 and "Traceback" not in missing.stderr
-    assert missing.stderr.strip() == (f"shiprl.onnx_export: {tmp_path / 'nowhere'}: "
-                                      "no such policy file (expected a run folder or a .pt file)")
+    from shiprl.onnx_export import main  # the refusal, in-process
+
+    assert main([str(tmp_path / "nowhere")]) == 1
+    assert capsys.readouterr().err.strip() == (
+        f"shiprl.onnx_export: {tmp_path / 'nowhere'}: no such policy file (expected a run "
+        "folder or a .pt file)")
 
 
 class LayoutPolicy(torch.nn.Module):

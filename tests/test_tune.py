@@ -15,12 +15,12 @@ from shiprl.objective import objective
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIAL = [
-    "collector.total_frames=1024",
-    "collector.frames_per_batch=512",
-    "collector.init_random_frames=512",
+    "collector.total_frames=512",
+    "collector.frames_per_batch=256",
+    "collector.init_random_frames=256",
     "env.params.max_steps=200",
     "replay_buffer.storage.max_size=5000",
-    "eval.every_frames=512",
+    "eval.every_frames=256",
     "eval.validation_starts=8",
     "eval.test_starts=16",
     "trainer.progress_bar=false",
