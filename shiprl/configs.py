@@ -58,7 +58,7 @@ class CourseConfig:
     """Mirror of :class:`shiprl.envs.dynamics.CourseParams`."""
 
     name: str = "paper"
-    gates: list[list[float]] = field(default_factory=list)
+    gates: list[Any] = field(default_factory=list)  # [[ax, ay, bx, by], ...]: CourseParams checks
     num_gates: int = 3
     gate_length: float = 100.0
     min_spacing: float = 250.0

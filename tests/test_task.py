@@ -305,3 +305,122 @@ def test_tensordict_keys_of_a_course_with_current():
     assert td["observation"].shape == (4, 14)
     assert td["course"].shape == (4, 3, 4) and td["target_gate"].shape == (4, 1)
     assert isinstance(td, TensorDict) and td["current"].shape == (4, 2)
+
+
+# ----------------------------------------------------------------------------- baselines
+def test_course_over_ground_pursuit_compensates_the_current():
+    """On starts of the tuning seed (no reported number uses it), steering the ground track
+    passes from clearly more starts than steering the heading under currents up to 2 m/s;
+    without a current the two are the same controller."""
+    from shiprl.baselines import TUNING_SEED, make_baseline
+    from shiprl.envs.ship_env import sample_starts
+    from shiprl.rollout import rollout, summarize
+
+    generator = torch.Generator().manual_seed(TUNING_SEED)
+    starts = sample_starts(400, "random", CURRENT, generator)
+    starts = torch.cat((starts, sample_currents(400, CURRENT, generator)), -1)
+    rate = {name: summarize(rollout(make_baseline(name, CURRENT), starts, CURRENT))
+            ["success_rate"] for name in ("pursuit", "cog_pursuit")}
+    assert rate["cog_pursuit"] >= rate["pursuit"] + 0.015, rate
+    plain = ShipParams()
+    state = sample_starts(64, "random", plain, torch.Generator().manual_seed(1))
+    assert torch.equal(make_baseline("cog_pursuit", plain)(state),
+                       make_baseline("pursuit", plain)(state))
+
+
+def test_pursuit_steers_at_the_target_gate_of_a_course():
+    """From the fixed start, pursuit of the slalom's target gates passes all three in order."""
+    from shiprl.baselines import make_baseline
+    from shiprl.rollout import rollout
+
+    result = rollout(make_baseline("pursuit", SLALOM), torch.tensor([FIXED]), SLALOM)
+    assert result.outcome[0] == "passed" and int(result.gates_passed[0]) == 3
+
+
+# ----------------------------------------------------------------------------- evaluation
+def test_success_by_current_bins_episodes_by_current_speed():
+    from shiprl.rollout import RolloutResult, success_by_current
+
+    speeds = np.array([0.1, 0.4, 0.6, 1.9, 1.7, 1.6])
+    starts = np.zeros((6, 6))
+    starts[:, 4] = speeds  # flowing east
+    outcome = np.array(["passed", "out_of_bounds", "passed", "passed", "passed", "timed_out"])
+    result = RolloutResult(starts, outcome, np.array([10, 5, 20, 30, 50, 99]), np.zeros(6))
+    rows = success_by_current(result)
+    assert [(r["speed_low"], r["episodes"], r["success_rate"]) for r in rows] == [
+        (0.0, 2, 0.5), (0.5, 1, 1.0), (1.5, 3, 2 / 3)]
+    assert rows[2]["mean_steps"] == 40.0
+
+
+def test_evaluation_reads_starts_with_currents_and_uses_them(tmp_path):
+    from shiprl.evaluate import make_starts, write_starts_csv
+    from shiprl.rollout import rollout
+
+    given = torch.tensor([[500.0, 500.0, 0.0, 0.0, 1.5, 0.0], [500.0, 500.0, 0.0, 0.0, 0.0, 0.0]])
+    path = write_starts_csv(tmp_path / "starts.csv", given)
+    starts = make_starts(str(path), params=CURRENT)
+    assert starts.shape == (2, 6)
+    straight = lambda obs: torch.zeros(obs.shape[0], 1)  # noqa: E731
+    result = rollout(straight, starts, CURRENT, record_paths=True)
+    drift = result.paths[0][10] - result.paths[1][10]
+    np.testing.assert_allclose(drift, [10 * 0.2 * 1.5, 0.0], atol=1e-3)  # 10 steps of 0.3 m
+    with pytest.raises(ValueError, match="starts.csv:2: current .* current_max_speed = 0.0"):
+        make_starts(str(path), params=ShipParams())
+    too_fast = write_starts_csv(tmp_path / "fast.csv", given * torch.tensor([1, 1, 1, 1, 2, 1]))
+    with pytest.raises(ValueError, match="fast.csv:2: current"):
+        make_starts(str(too_fast), params=CURRENT)
+
+
+def test_exported_policy_records_its_layout_and_evaluate_refuses_another_task(tmp_path):
+    from shiprl.evaluate import evaluate_policy, load_policy
+    from shiprl.export import export_policy
+    from shiprl.models import DDPGActor
+
+    actor = DDPGActor(CURRENT, features="gate")
+    path = export_policy(actor, CURRENT.max_rate, tmp_path / "policy.pt",
+                         observation_layout(CURRENT))
+    policy = torch.jit.load(str(path))
+    assert list(policy.observation_layout) == list(observation_layout(CURRENT))
+    assert policy(torch.zeros(5, 6)).shape == (5, 1)
+    load_policy(path, CURRENT)  # the task it was made for
+    with pytest.raises(ValueError, match=r"observes \[x, y, theta, theta_dot, ground_u, "
+                                         r"ground_v\] but the task .* gives \[x, y, theta, "
+                                         r"theta_dot\]"):
+        evaluate_policy(str(path), num_starts=4, current_max_speed=0.0)
+    summaries = evaluate_policy(str(path), num_starts=4, current_max_speed=2.0)
+    assert set(summaries) == {"policy", "pursuit", "cog_pursuit", "random"}
+    assert summaries["policy"]["success_by_current"]
+
+
+# ----------------------------------------------------------------------------- the CLI
+def test_a_course_of_ones_own_from_a_yaml_file_trains_through_the_cli(tmp_path):
+    """A task file in a config folder of the user's own (`--config-dir`), and a current:
+    the run trains, reports the task and exports a policy of the task's layout."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from test_train_cli import ROOT, TINY
+
+    (tmp_path / "my_conf" / "task").mkdir(parents=True)
+    (tmp_path / "my_conf" / "task" / "two_gates.yaml").write_text(
+        "# @package _global_\nenv:\n  current:\n    max_speed: 1.0\n  course:\n"
+        "    name: custom\n    gates: [[100, 500, 200, 500], [800, 500, 900, 500]]\n")
+    run_dir = tmp_path / "run"
+    env = {**os.environ, "RL_WARNINGS": "False", "PYTHONWARNINGS": "ignore",
+           "PYTHONPATH": str(ROOT)}
+    result = subprocess.run(
+        [sys.executable, "-m", "shiprl", "--config-dir", str(tmp_path / "my_conf"),
+         "task=two_gates", *TINY, "trainer.figures=false", f"hydra.run.dir={run_dir}"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["task"]["course"] == "custom" and summary["task"]["gates"] == 2
+    assert summary["task"]["current_max_speed"] == 1.0
+    assert "success_by_current" in summary and "mean_gates_passed" in summary
+    layout = list(observation_layout(ShipParams(current=CurrentParams(1.0),
+                                                course=CourseParams("custom", gates=[
+                                                    [100, 500, 200, 500]]))))
+    assert summary["task"]["observation_layout"] == layout
+    assert list(torch.jit.load(str(run_dir / "policy.pt")).observation_layout) == layout

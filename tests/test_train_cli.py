@@ -154,6 +154,13 @@ def test_multirun_puts_each_job_in_its_own_folder(tmp_path):
         ("eval.every_frames=0", "eval.every_frames=0 is invalid"),
         ("replay_buffer.batch_size=20000", "replay_buffer.batch_size=20000 is invalid"),
         ("env.params.speed=0", "speed=0.0 is invalid"),
+        ("task=current env.current.max_speed=-1", "env.current.max_speed=-1.0 is invalid"),
+        ("env.course.name=custom", "env.course.gates=[] is invalid"),
+        ("env.course.name=custom env.course.gates=[[0,0,1200,0]]", "env.course.gates[0]="),
+        ("env.course.name=custom env.course.gates=[[0,0,10,0],[0,0,10,0]]",
+         "env.course.gates[1]="),
+        ("task=random_course env.course.num_gates=0", "env.course.num_gates=0 is invalid"),
+        ("task=zigzag", "Could not find 'task/zigzag'"),
         ("algo.actor_lrr=0.1", "actor_lrr"),
         ("seed=abc", "seed"),
         pytest.param("logger=tensorboard", "TensorboardLogger", marks=pytest.mark.skipif(

@@ -91,7 +91,11 @@ class CourseParams:
             raise ValueError(f"name={self.name!r} is invalid: expected one of {COURSE_NAMES}")
         if self.name == "slalom":
             object.__setattr__(self, "gates", SLALOM_GATES)
-        gates = tuple(tuple(float(v) for v in gate) for gate in (self.gates or ()))
+        try:
+            gates = tuple(tuple(float(v) for v in gate) for gate in (self.gates or ()))
+        except (TypeError, ValueError):
+            raise ValueError(f"gates={self.gates!r} is invalid: expected a list of gates "
+                             "[ax, ay, bx, by], four numbers each (m)") from None
         object.__setattr__(self, "gates", gates)
         if self.name == "custom":
             if not gates:
