@@ -2,7 +2,8 @@
 
 Rolls the run's ``policy.pt`` (noise-free) from a few start states at once on the run's field
 and writes a GIF (or an MP4, where ffmpeg is installed): every ship's outline and heading,
-its wake, the gate and the field's border, with the simulated time in the title.
+its wake, the gate (a fixed course's numbered gates; with random courses, each ship's own in
+its colour) and the field's border, with the simulated time in the title.
 
 The random starts are drawn from a seed of the animation's own (``--seed``, default
 :data:`ANIMATION_SEED`), not from the validation starts (``eval.validation_seed``) nor the test
@@ -45,17 +46,20 @@ class AnimationError(RuntimeError):
 @dataclass
 class Episodes:
     """Greedy episodes: ``states`` [T + 1, M, 3] (x, y, theta), frozen once a ship is done;
-    ``steps`` [M] until each ended and ``outcome`` [M] ("passed" | "out_of_bounds" |
-    "timed_out")."""
+    ``steps`` [M] until each ended, ``outcome`` [M] ("passed" | "out_of_bounds" |
+    "timed_out") and, with a course, each episode's gates ``courses`` [M, K, 4]."""
 
     states: np.ndarray
     steps: np.ndarray
     outcome: np.ndarray
+    courses: np.ndarray | None = None
 
 
 @torch.no_grad()
-def greedy_episodes(policy, starts: torch.Tensor, params, reward=None) -> Episodes:
-    """Roll ``policy`` from every start at once, keeping each step's position and heading.
+def greedy_episodes(policy, starts: torch.Tensor, params, reward=None,
+                    seed: int = ANIMATION_SEED) -> Episodes:
+    """Roll ``policy`` from every start at once, keeping each step's position and heading
+    (``seed``: what the environment draws, currents and random courses).
 
     The same loop as :func:`shiprl.rollout.rollout`, which keeps only positions; the heading
     is drawn from the state itself (with a current, the ship does not sail where it points).
@@ -64,8 +68,9 @@ def greedy_episodes(policy, starts: torch.Tensor, params, reward=None) -> Episod
     from shiprl.rollout import OUT_OF_BOUNDS, PASSED, TIMED_OUT
 
     m = starts.shape[0]
-    env = ShipSteeringEnv(num_ships=m, params=params, reward=reward)
+    env = ShipSteeringEnv(num_ships=m, params=params, reward=reward, seed=seed)
     td = env.reset_to(starts)
+    courses = td["course"].numpy().copy() if "course" in td.keys() else None
     active = torch.ones(m, dtype=torch.bool)
     steps = torch.zeros(m, dtype=torch.int64)
     outcome = np.full(m, TIMED_OUT, dtype=object)
@@ -82,7 +87,7 @@ def greedy_episodes(policy, starts: torch.Tensor, params, reward=None) -> Episod
         frames.append(torch.where(active.unsqueeze(-1), now, frames[-1]))
         active &= ~nxt["done"].squeeze(-1)
         td = nxt.exclude("reward", "done", "terminated", "truncated")
-    return Episodes(torch.stack(frames).numpy(), steps.numpy(), outcome.astype(str))
+    return Episodes(torch.stack(frames).numpy(), steps.numpy(), outcome.astype(str), courses)
 
 
 def hull(x: float, y: float, theta: float, length: float) -> np.ndarray:
@@ -116,7 +121,7 @@ def animate(run_dir: str | Path, output: str | Path | None = None, episodes: int
 
     from shiprl.evaluate import load_policy, load_run_config, one_cpu_thread
     from shiprl.plots import run_info
-    from shiprl.render import draw_field
+    from shiprl.render import draw_field, draw_gates
     from shiprl.rollout import PASSED
     from shiprl.validation import reward_params, ship_params
 
@@ -137,7 +142,7 @@ def animate(run_dir: str | Path, output: str | Path | None = None, episodes: int
         raise AnimationError(str(err)) from None
     starts, described = start_states(cfg, params, episodes, seed)
     with one_cpu_thread():
-        result = greedy_episodes(policy, starts, params, reward)
+        result = greedy_episodes(policy, starts, params, reward, seed)
 
     info = run_info(run_dir)
     total = int(result.steps.max())
@@ -150,7 +155,10 @@ def animate(run_dir: str | Path, output: str | Path | None = None, episodes: int
     fig = Figure(figsize=(size_px / dpi, size_px / dpi), dpi=dpi)
     FigureCanvasAgg(fig)
     ax = fig.add_axes((0.14, 0.1, 0.82, 0.76))
-    draw_field(ax, params)
+    draw_field(ax, params)  # the border and a fixed course's gates
+    if result.courses is not None and params.course.name == "random":  # each ship's own
+        for i, course in enumerate(result.courses):
+            draw_gates(ax, course, color=COLOURS[i % len(COLOURS)], lw=2)
     ax.xaxis.label.set_fontsize(8)
     ax.yaxis.label.set_fontsize(8)
     ax.tick_params(labelsize=7)
@@ -173,8 +181,7 @@ def animate(run_dir: str | Path, output: str | Path | None = None, episodes: int
             wake.set_data(result.states[: t + 1, i, 0], result.states[: t + 1, i, 1])
             ship.set_xy(hull(*result.states[t, i], length))
         passed = int(((result.outcome == PASSED) & (result.steps <= t)).sum())
-        title.set_text(f"t = {t * params.dt:.0f} s   passed the gate: {passed}/"
-                       f"{len(result.steps)}")
+        title.set_text(f"t = {t * params.dt:.0f} s   passed: {passed}/{len(result.steps)}")
         return [*wakes, *ships, title]
 
     anim = animation.FuncAnimation(fig, draw, frames=len(frame_steps), blit=False)

@@ -24,6 +24,7 @@ def run_folder(tmp_path: Path, *overrides: str) -> Path:
     """A run folder: the composed config (episodes of at most 100 steps) and an untrained
     greedy NAF policy as policy.pt."""
     from shiprl.configs import compose_config
+    from shiprl.envs.task import observation_layout
     from shiprl.export import export_policy
     from shiprl.trainer import make_learner
     from shiprl.validation import ship_params
@@ -34,7 +35,8 @@ def run_folder(tmp_path: Path, *overrides: str) -> Path:
     run_dir = tmp_path / "run"
     (run_dir / ".hydra").mkdir(parents=True)
     OmegaConf.save(cfg, run_dir / ".hydra" / "config.yaml")
-    export_policy(make_learner(cfg, params).greedy, params.max_rate, run_dir / "policy.pt")
+    export_policy(make_learner(cfg, params).greedy, params.max_rate, run_dir / "policy.pt",
+                  observation_layout(params))
     return run_dir
 
 
@@ -65,6 +67,16 @@ def test_a_gif_shows_the_greedy_episodes_frame_by_frame(tmp_path):
     assert images[0].shape == (240, 240, 3)
     assert not any(np.array_equal(a, b) for a, b in zip(images[:-1], images[1:], strict=True))
     assert not list(run_dir.glob("*.tmp*"))
+
+
+@pytest.mark.parametrize("task", ["current", "slalom", "random_course"])
+def test_the_other_tasks_animate_with_their_gates(tmp_path, task):
+    run_dir = run_folder(tmp_path, f"task={task}")
+    path = animate(run_dir, run_dir / "episodes.gif", episodes=2, fps=10, stride=40,
+                   size_px=160)
+    images, _ = frames(path)
+    assert len(images) >= 2 and images[0].shape == (160, 160, 3)
+    assert not np.array_equal(images[0], images[-1])
 
 
 def test_episodes_keep_each_ships_state_until_it_is_done_and_start_from_their_own_seed():
