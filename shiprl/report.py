@@ -23,8 +23,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
 from scipy import stats
 
+from shiprl.envs.task import sample_currents
 from shiprl.evaluate import (
     baseline_controllers,
     evaluate_controllers,
@@ -62,7 +64,20 @@ class Job:
 
     @property
     def key(self) -> tuple[str, str]:
-        return (str(self.summary["algo"]), str(self.summary["init"]))
+        """(algorithm, starts): the starts named with the task beyond the paper's, e.g.
+        ``random, current 2 m/s`` or ``random, slalom``, so that tasks never mix in a row."""
+        return (str(self.summary["algo"]), str(self.summary["init"]) + task_suffix(self.summary))
+
+
+def task_suffix(summary: dict) -> str:
+    """``""`` for the paper's task, else its current and course, as the report names them."""
+    task = summary.get("task") or {}
+    parts = []
+    if task.get("current_max_speed"):
+        parts.append(f"current {task['current_max_speed']:g} m/s")
+    if task.get("course", "paper") != "paper":
+        parts.append(str(task["course"]))
+    return "".join(f", {p}" for p in parts)
 
 
 @dataclass
@@ -243,16 +258,31 @@ def baseline_rows(
     ``num_starts`` / ``start_seed`` are given. Returns the rows and, per init, which starts.
     """
     rows, used = [], {}
-    for init in sorted({job.key[1] for job in jobs}):
-        cfg = load_run_config(next(j for j in jobs if j.key[1] == init).path)
+    for label in sorted({job.key[1] for job in jobs}):
+        first = next(j for j in jobs if j.key[1] == label)
+        init = str(first.summary["init"])
+        cfg = load_run_config(first.path)
         params, reward = ship_params(cfg), reward_params(cfg)
         count = int(num_starts or _select(cfg, "eval.test_starts", DEFAULT_NUM_STARTS))
         seed = int(start_seed if start_seed is not None
                    else _select(cfg, "eval.test_seed", DEFAULT_START_SEED))
-        starts = make_starts(init, count, seed, params)
-        summaries = evaluate_controllers(baseline_controllers(params, reward), init, starts, count)
-        used[init] = ("the fixed start (the random controller: " + f"{count} episodes)"
-                      if init == "fixed" else f"{count} random starts drawn with seed {seed}")
+        spec = "random" if init == "fixed" and (
+            params.has_current or params.course.name == "random") else init
+        if spec != init:  # the fixed start under currents (courses) drawn with the seed,
+            # as the runs' own test draws them (shiprl.trainer.evaluation_starts)
+            starts = make_starts("fixed", params=params).expand(count, 4)
+            if params.has_current:
+                currents = sample_currents(count, params, torch.Generator().manual_seed(seed))
+                starts = torch.cat((starts, currents), -1)
+        else:
+            starts = make_starts(spec, count, seed, params)
+        summaries = evaluate_controllers(baseline_controllers(params, reward), spec, starts,
+                                         count, draw_seed=seed)
+        used[label] = ("the fixed start (the random controller: " + f"{count} episodes)"
+                       if len(starts) == 1 or spec == "fixed"
+                       else f"{count} {'fixed' if spec != init else 'random'} starts drawn "
+                       f"with seed {seed}")
+        init = label
         for name, s in summaries.items():
             n = s["episodes"]
             rows.append(Row(

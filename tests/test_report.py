@@ -4,6 +4,7 @@ baselines and the paper's claims; bad folders and summaries give clear errors.""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -140,3 +141,16 @@ def test_a_results_folder_may_gather_several_sweeps_and_find_a_job(tmp_path, cap
     assert capsys.readouterr().out.strip() == str(folder / "2")
     assert report.main([str(folder), "--job", "sac", "random", "0"]) == 2
     assert "no finished job with algo=sac" in capsys.readouterr().err
+
+
+def test_jobs_of_other_tasks_get_rows_of_their_own():
+    from shiprl.report import Job
+
+    paper = Job(Path("a"), {"algo": "naf", "init": "random"})
+    current = Job(Path("b"), {"algo": "naf", "init": "random",
+                              "task": {"current_max_speed": 2.0, "course": "paper"}})
+    slalom = Job(Path("c"), {"algo": "naf", "init": "random",
+                             "task": {"current_max_speed": 0.0, "course": "slalom"}})
+    assert paper.key == ("naf", "random")
+    assert current.key == ("naf", "random, current 2 m/s")
+    assert slalom.key == ("naf", "random, slalom")
