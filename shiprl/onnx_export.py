@@ -10,8 +10,11 @@ theta_dot for files written before it existed), ``max_rate`` and the units.
 
 The export uses torch's TorchScript-based exporter (``torch.onnx.export(..., dynamo=False)``):
 it converts the saved ScriptModule directly, while the ``torch.export``-based exporter cannot
-trace a ScriptModule. Before the file is moved into place, onnxruntime runs it on random
-states and its output must match the TorchScript policy's to ``--tolerance``.
+trace a ScriptModule. The course tasks' features (a list of tensors the script builds) are
+beyond that converter; for them the policy is rebuilt from its run folder's config with the
+TorchScript file's weights, and traced. Either way, before the file is moved into place,
+onnxruntime runs it on random states and its output must match the TorchScript policy's to
+``--tolerance``.
 
 Needs the ``onnx`` extra: ``pip install "shiprl[onnx]"`` (onnx, onnxruntime).
 """
@@ -28,9 +31,18 @@ import numpy as np
 import torch
 
 DEFAULT_LAYOUT = ("x", "y", "theta", "theta_dot")
-# Ranges of the random states of the export check, per observation name (others: [-1, 1]).
+# Ranges of the random states of the export check, per observation name or name prefix
+# (gate ends in m, ground velocity in m/s; others: [-1, 1]).
 CHECK_RANGES = {"x": (0.0, 1000.0), "y": (0.0, 1000.0), "theta": (-math.pi, math.pi),
-                "theta_dot": (-0.3, 0.3)}
+                "theta_dot": (-0.3, 0.3), "gate_": (0.0, 1000.0), "next_": (0.0, 1000.0),
+                "ground_": (-5.0, 5.0)}
+
+
+def check_range(name: str) -> tuple[float, float]:
+    if name in CHECK_RANGES:
+        return CHECK_RANGES[name]
+    prefix = next((p for p in CHECK_RANGES if p.endswith("_") and name.startswith(p)), None)
+    return CHECK_RANGES[prefix] if prefix else (-1.0, 1.0)
 OPSET = 17
 
 
@@ -47,7 +59,7 @@ def observation_layout(policy: torch.jit.ScriptModule) -> list[str]:
 def random_states(layout: list[str], n: int, seed: int = 0) -> torch.Tensor:
     """``n`` random observations ``[n, len(layout)]`` within each column's usual range."""
     g = torch.Generator().manual_seed(seed)
-    low, high = zip(*(CHECK_RANGES.get(name, (-1.0, 1.0)) for name in layout), strict=True)
+    low, high = zip(*(check_range(name) for name in layout), strict=True)
     u = torch.rand(n, len(layout), generator=g)
     return torch.tensor(low) + u * (torch.tensor(high) - torch.tensor(low))
 
@@ -83,6 +95,37 @@ def max_difference(onnx_path: Path, policy: torch.jit.ScriptModule, states: torc
     return float(np.abs(out - expected).max())
 
 
+def _to_onnx(module: torch.nn.Module, layout: list[str], path: Path, opset: int) -> None:
+    with warnings.catch_warnings():  # the TorchScript exporter announces its deprecation
+        warnings.simplefilter("ignore")
+        torch.onnx.export(module, (random_states(layout, 2),), str(path), dynamo=False,
+                          opset_version=opset, input_names=["state"], output_names=["rate"],
+                          dynamic_axes={"state": {0: "N"}, "rate": {0: "N"}})
+
+
+def rebuilt_policy(policy_path: Path, policy: torch.jit.ScriptModule,
+                   layout: list[str]) -> torch.nn.Module | None:
+    """The eager module of a run's exported policy: its learner's greedy policy built from the
+    run's config (``.hydra/config.yaml`` beside the file), with the TorchScript file's
+    weights; ``None`` without a config."""
+    from shiprl.evaluate import load_run_config
+    from shiprl.export import ExportedPolicy
+    from shiprl.trainer import make_learner
+    from shiprl.validation import ship_params
+
+    cfg = load_run_config(policy_path.parent)
+    if cfg is None:
+        return None
+    params = ship_params(cfg)
+    module = ExportedPolicy(make_learner(cfg, params).greedy, float(policy.max_rate), layout)
+    try:
+        module.load_state_dict(policy.state_dict(), strict=True)
+    except RuntimeError as err:
+        raise ExportError(f"{policy_path}: its weights do not fit the policy of its run "
+                          f"config: {str(err).splitlines()[0]}") from None
+    return module.eval()
+
+
 def export_onnx(policy_path: str | Path, onnx_path: str | Path | None = None,
                 opset: int = OPSET, tolerance: float = 1e-5, check_states: int = 1024) -> Path:
     """Write the ONNX form of the TorchScript file ``policy_path`` (default: beside it, with
@@ -96,13 +139,15 @@ def export_onnx(policy_path: str | Path, onnx_path: str | Path | None = None,
         raise ExportError(f"{policy_path}: not a TorchScript policy: "
                           f"{str(err).splitlines()[0]}") from None
     layout = observation_layout(policy)
-    example = random_states(layout, 2)
     tmp = onnx_path.with_name(onnx_path.name + ".tmp")
-    with warnings.catch_warnings():  # the TorchScript exporter announces its deprecation
-        warnings.simplefilter("ignore")
-        torch.onnx.export(policy, (example,), str(tmp), dynamo=False, opset_version=opset,
-                          input_names=["state"], output_names=["rate"],
-                          dynamic_axes={"state": {0: "N"}, "rate": {0: "N"}})
+    try:
+        _to_onnx(policy, layout, tmp, opset)
+    except torch.onnx.errors.OnnxExporterError as err:
+        eager = rebuilt_policy(policy_path, policy, layout)
+        if eager is None:
+            raise ExportError(f"{policy_path}: {str(err).splitlines()[0]} (and no run config "
+                              "beside it to rebuild the policy from)") from None
+        _to_onnx(eager, layout, tmp, opset)
     model = onnx.load(str(tmp))
     props = {"observation_layout": ",".join(layout), "observation_units": "SI (m, rad, rad/s)",
              "action": "turning rate in rad/s, clamped to +-max_rate",

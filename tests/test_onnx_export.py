@@ -106,6 +106,34 @@ class LayoutPolicy(torch.nn.Module):
         return self.linear(state).clamp(-self.max_rate, self.max_rate)
 
 
+@pytest.mark.parametrize("task", ["slalom", "random_course"])
+def test_a_course_policy_is_rebuilt_from_its_run_config_and_keeps_its_layout(tmp_path, task):
+    from omegaconf import OmegaConf
+
+    from shiprl.configs import compose_config
+    from shiprl.envs.task import observation_layout
+    from shiprl.export import export_policy
+    from shiprl.onnx_export import random_states
+    from shiprl.trainer import make_learner
+    from shiprl.validation import ship_params
+
+    cfg = compose_config([f"task={task}", "algo=td3"])
+    params = ship_params(cfg)
+    layout = list(observation_layout(params))
+    (tmp_path / ".hydra").mkdir()
+    OmegaConf.save(cfg, tmp_path / ".hydra" / "config.yaml")
+    greedy = make_learner(cfg, params).greedy
+    with torch.no_grad():
+        for p in greedy.parameters():
+            p.copy_(0.3 * torch.randn_like(p))
+    pt = export_policy(greedy, params.max_rate, tmp_path / "policy.pt", layout)
+    path = export_onnx(tmp_path)
+    props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    assert props["observation_layout"] == ",".join(layout) and len(layout) == 12
+    x = random_states(layout, 512, seed=5)
+    torch.testing.assert_close(ort_rates(path, x), torch.jit.load(str(pt))(x), rtol=0, atol=1e-5)
+
+
 def test_the_layout_attribute_of_the_torchscript_file_goes_into_the_metadata(tmp_path):
     pt = tmp_path / "layout.pt"
     torch.jit.script(LayoutPolicy()).save(str(pt))
