@@ -189,3 +189,20 @@ def test_a_sweep_on_a_local_ray_runs_each_job_and_shuts_ray_down(tmp_path):
                 addresses |= set(IPV4.findall(log.read_text(errors="replace")))
         assert "127.0.0.1" in addresses
         assert {a for a in addresses if not a.startswith("127.")} == set()
+
+
+# ----------------------------------------------------------------------------- discovery
+def test_hydra_finds_shiprls_plugins_where_their_extras_are_installed():
+    need(SUBMITIT, "slurm")
+    need(RAY, "ray")
+    need("hydra_plugins.hydra_optuna_sweeper", "tune")
+    from hydra.core.plugins import Plugins
+    from hydra.plugins.launcher import Launcher
+    from hydra.plugins.sweeper import Sweeper
+
+    def names(kind):
+        return {f"{c.__module__}.{c.__name__}" for c in Plugins.instance().discover(kind)}
+
+    assert {"hydra_plugins.shiprl_plugins.slurm_launcher.SlurmLauncher",
+            "hydra_plugins.shiprl_plugins.ray_local_launcher.LocalRayLauncher"} <= names(Launcher)
+    assert "hydra_plugins.shiprl_plugins.tune_sweeper.TuneSweeper" in names(Sweeper)
