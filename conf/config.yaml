@@ -103,6 +103,8 @@ hydra:
       optimizer: adam, adamw, ...          TorchRL's registered optimizer configs
       logger: csv, tensorboard, wandb, ... TorchRL's loggers (the package must be installed)
       hydra/launcher: basic, joblib        run sweep jobs one by one or in parallel
+                      slurm, ray_local, ray_cluster   on a cluster (extras slurm, ray; README)
+      hydra/sweeper: basic, tune           grid sweeps, or an Optuna search (extra tune)
 
       == Config ==
       Override anything in the config (foo.bar=value)
