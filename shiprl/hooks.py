@@ -377,7 +377,7 @@ class TargetUpdater(StatelessHook):
 
     def __init__(self, updater, algorithm):
         self.updater, self.algorithm = updater, algorithm
-        self.foreach = ForeachSoftUpdate(updater)
+        self.foreach = None  # gathered at the first step, after any checkpoint was loaded
 
     def register(self, trainer: Trainer, name: str = "target_updater") -> None:
         self.trainer = trainer
@@ -385,4 +385,6 @@ class TargetUpdater(StatelessHook):
 
     def __call__(self) -> None:
         if self.algorithm.updates_targets(self.trainer._optim_count):
+            if self.foreach is None:
+                self.foreach = ForeachSoftUpdate(self.updater)
             self.foreach.step()
