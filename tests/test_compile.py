@@ -205,3 +205,22 @@ def test_compiled_collector_policy_gives_the_eager_actions():
     with torch._inductor.config.patch(fallback_random=True):
         got = compiled(td.clone())["action"]
     torch.testing.assert_close(got, want)
+
+
+def test_loading_a_state_dict_reaches_the_gathered_tensors():
+    """The fused losses and the foreach soft update gather the loss's tensors once; loading
+    a checkpoint (in place) must reach them."""
+    _, learner, batch = _setup("ddpg")
+    learner.compute_losses(batch)
+    soft = ForeachSoftUpdate(SoftUpdate(learner.loss, tau=0.1))
+    _, other, _ = _setup("ddpg", seed=5)
+    learner.loss.load_state_dict(other.loss.state_dict())
+    torch.testing.assert_close(learner._fused.critic[0],
+                               other.loss.value_network_params["module", "first", "weight"])
+    sources = [t.clone() for t in soft.sources]
+    targets = [t.clone() for t in soft.targets]
+    soft.step()
+    for t, before, s in zip(soft.targets, targets, sources, strict=True):
+        torch.testing.assert_close(t, before + 0.1 * (s - before))
+    torch.testing.assert_close(learner.compute_losses(batch)["loss_value"],
+                               other.compute_losses(batch)["loss_value"])
