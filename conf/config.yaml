@@ -54,6 +54,13 @@ replay_buffer:               # TorchRL's TensorDictReplayBufferConfig
 
 optimizer:                   # TorchRL's AdamConfig; learning rates come from algo.*_lr / algo.lr
   eps: 1.0e-8                # Adam epsilon (torch's default; TorchRL's config defaults to 1e-4)
+  fused: true                # torch's fused Adam kernel (measured faster than the default for-loop; README, Speed)
+
+compile:                     # torch.compile (README, Speed): 20-56 s of compiling for at most 1.4x here, so off
+  enabled: false             # compile the whole update (losses, backward, Adam) and the collector's policy
+  mode: null                 # torch.compile mode: null | reduce-overhead | max-autotune
+  cudagraphs: false          # CUDA only: CudaGraphModule around the compiled update (refused on the CPU)
+  policy: true               # with enabled: compile the collector's policy too
 
 exploration:                 # the noise of algo.noise, on the normalised action a / max_rate
   theta: 0.15                # mean reversion

@@ -95,7 +95,7 @@ class CompileOptions:
         if self.cudagraphs and device.type != "cuda":
             raise ValueError(
                 f"compile.cudagraphs=true is invalid on device {device}: CUDA graphs need a "
-                "CUDA device (set compile.cudagraphs=false, or device=cuda)"
+                "CUDA device, and shiprl runs on the CPU (set compile.cudagraphs=false)"
             )
 
 

@@ -116,6 +116,7 @@ class DDPGConfig(AlgoConfig):
     critic_lr: float = 1e-3
     actor_final_init: float = 3e-3
     critic_final_init: float = 3e-4
+    fused_loss: bool = True
 
 
 @dataclass
@@ -184,6 +185,16 @@ class TrainerConfig:
 
 
 @dataclass
+class CompileConfig:
+    """Mirror of :class:`shiprl.compile.CompileOptions`."""
+
+    enabled: bool = False
+    mode: str | None = None
+    cudagraphs: bool = False
+    policy: bool = True
+
+
+@dataclass
 class ShipRLConfig:
     seed: int = 0
     threads: int = 1
@@ -197,6 +208,7 @@ class ShipRLConfig:
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    compile: CompileConfig = field(default_factory=CompileConfig)
     algo: Any = MISSING
     optimizer: Any = MISSING
     logger: Any = MISSING

@@ -31,6 +31,7 @@ from torchrl.objectives import SoftUpdate
 from torchrl.trainers import ReplayBufferTrainer, Trainer, UpdateWeights
 
 from shiprl.algorithms import ALGORITHMS, Algorithm
+from shiprl.compile import compile_policy
 from shiprl.envs import RewardParams, ShipParams, ShipSteeringEnv, sample_starts
 from shiprl.envs.task import observation_layout, sample_currents
 from shiprl.export import export_policy
@@ -167,7 +168,7 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
     params, reward = ship_params(cfg), reward_params(cfg)
     env = make_env(cfg, params, reward)
     learner = make_learner(cfg, params)
-    collector = make_collector(cfg, env, learner.collector_policy)
+    collector = make_collector(cfg, env, compile_policy(learner.collector_policy, cfg.compile))
     replay_buffer = instantiate(cfg.replay_buffer)
     optimizer = instantiate(cfg.optimizer)(learner.param_groups())
     updates = round(cfg.collector.frames_per_batch * cfg.trainer.updates_per_frame)
@@ -179,7 +180,7 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
         optim_steps_per_batch=updates,
         loss_module=learner.loss,
         optimizer=optimizer,
-        optimization_stepper=GuardedOptimizationStepper(learner),
+        optimization_stepper=GuardedOptimizationStepper(learner, compile_cfg=cfg.compile),
         logger=logger,
         clip_grad_norm=clip is not None,
         clip_norm=clip,

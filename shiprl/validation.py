@@ -13,6 +13,7 @@ from dataclasses import fields, replace
 from omegaconf import DictConfig, OmegaConf
 
 from shiprl.algorithms import ALGORITHMS
+from shiprl.compile import CompileOptions
 from shiprl.envs import RewardParams, ShipParams
 from shiprl.envs.dynamics import CourseParams, CurrentParams
 from shiprl.envs.ship_env import INITS
@@ -157,3 +158,8 @@ def validate_config(cfg: DictConfig) -> None:
                "an integer > 0 while trainer.early_stop is on (it reads the periodic "
                "validation; trainer.early_stop.target_success=null turns it off)")
     _positive(cfg, "optimizer.eps")
+    if "compile" in cfg:
+        try:
+            CompileOptions.from_config(cfg.compile).check_device("cpu")
+        except ValueError as err:
+            raise ConfigError(str(err)) from None

@@ -161,6 +161,8 @@ def test_multirun_puts_each_job_in_its_own_folder(tmp_path):
          "env.course.gates[1]="),
         ("task=random_course env.course.num_gates=0", "env.course.num_gates=0 is invalid"),
         ("task=zigzag", "Could not find 'task/zigzag'"),
+        ("compile.cudagraphs=true", "compile.cudagraphs=true is invalid on device cpu"),
+        ("compile.mode=fastest", "compile.mode='fastest' is invalid"),
         ("algo.actor_lrr=0.1", "actor_lrr"),
         ("seed=abc", "seed"),
         pytest.param("logger=tensorboard", "TensorboardLogger", marks=pytest.mark.skipif(

@@ -13,3 +13,4 @@ actor_lr: 1.0e-4             # actor learning rate (Adam)
 critic_lr: 1.0e-3            # critic learning rate (Adam)
 actor_final_init: 3.0e-3     # uniform init bound of the actor's last layer
 critic_final_init: 3.0e-4    # uniform init bound of the critic's last layer
+fused_loss: true             # one shared critic pass (shiprl.algorithms.fused); false: TorchRL's loss as it is

@@ -19,3 +19,4 @@ policy_delay: 2              # the actor and the targets are updated every polic
 policy_noise: 0.2            # std of the target policy smoothing noise, on a / max_rate
 noise_clip: 0.5              # the smoothing noise is clipped to +-noise_clip, on a / max_rate
 loss_function: l2            # critic regression loss: l2 (the paper's) | l1 | smooth_l1
+fused_loss: true             # one shared critic pass (shiprl.algorithms.fused); false: TorchRL's loss as it is
