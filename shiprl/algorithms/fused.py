@@ -64,15 +64,18 @@ class FusedDDPGLosses:
         gamma: the discount of the TD(0) target.
     """
 
+    critic_name = "value_network"  # the critic's name in the TorchRL loss (its parameters)
+
     def __init__(self, loss, actor: DDPGActor, critic: DDPGCritic, gamma: float):
         self.gamma = float(gamma)
         self.max_rate = float(critic.max_rate)
         self.actor_features, self.critic_features = actor.features, critic.features
         self.same_features = actor.features.kind == critic.features.kind
         self.actor = _tensors(loss.actor_network_params, ACTOR_KEYS)
-        self.critic = _tensors(loss.value_network_params, CRITIC_KEYS)
+        self.critic = _tensors(getattr(loss, f"{self.critic_name}_params"), CRITIC_KEYS)
         self.target_actor = _tensors(loss.target_actor_network_params, ACTOR_KEYS)
-        self.target_critic = _tensors(loss.target_value_network_params, CRITIC_KEYS)
+        self.target_critic = _tensors(getattr(loss, f"target_{self.critic_name}_params"),
+                                      CRITIC_KEYS)
 
     def _features(self, state: torch.Tensor):
         actor = self.actor_features(state)
@@ -148,15 +151,10 @@ class FusedTD3Losses(FusedDDPGLosses):
     the replay is uniform). The target smoothing noise is drawn as ``TD3Loss`` draws
     it (one ``randn_like`` of the action), so a seeded step gives the same values."""
 
+    critic_name = "qvalue_network"  # TD3Loss names its twin critics so
+
     def __init__(self, loss, actor: DDPGActor, critic: DDPGCritic, gamma: float):
-        self.gamma = float(gamma)
-        self.max_rate = float(critic.max_rate)
-        self.actor_features, self.critic_features = actor.features, critic.features
-        self.same_features = actor.features.kind == critic.features.kind
-        self.actor = _tensors(loss.actor_network_params, ACTOR_KEYS)
-        self.critic = _tensors(loss.qvalue_network_params, CRITIC_KEYS)
-        self.target_actor = _tensors(loss.target_actor_network_params, ACTOR_KEYS)
-        self.target_critic = _tensors(loss.target_qvalue_network_params, CRITIC_KEYS)
+        super().__init__(loss, actor, critic, gamma)
         self.policy_noise, self.noise_clip = float(loss.policy_noise), float(loss.noise_clip)
         self.min_action, self.max_action = loss.min_action, loss.max_action
 
