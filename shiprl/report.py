@@ -23,17 +23,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
+from omegaconf import OmegaConf
 from scipy import stats
 
-from shiprl.envs.task import sample_currents
 from shiprl.evaluate import (
     baseline_controllers,
     evaluate_controllers,
     load_run_config,
-    make_starts,
 )
 from shiprl.rollout import wilson_interval
+from shiprl.trainer import evaluation_starts
 from shiprl.validation import reward_params, ship_params
 
 REQUIRED_KEYS = (
@@ -266,21 +265,16 @@ def baseline_rows(
         count = int(num_starts or _select(cfg, "eval.test_starts", DEFAULT_NUM_STARTS))
         seed = int(start_seed if start_seed is not None
                    else _select(cfg, "eval.test_seed", DEFAULT_START_SEED))
-        spec = "random" if init == "fixed" and (
-            params.has_current or params.course.name == "random") else init
-        if spec != init:  # the fixed start under currents (courses) drawn with the seed,
-            # as the runs' own test draws them (shiprl.trainer.evaluation_starts)
-            starts = make_starts("fixed", params=params).expand(count, 4)
-            if params.has_current:
-                currents = sample_currents(count, params, torch.Generator().manual_seed(seed))
-                starts = torch.cat((starts, currents), -1)
-        else:
-            starts = make_starts(spec, count, seed, params)
+        # the runs' own test starts (and currents), drawn as the trainer draws them
+        split = OmegaConf.create({"env": {"init": init},
+                                  "eval": {"test_starts": count, "test_seed": seed}})
+        starts = evaluation_starts(split, params, "test")
+        spec = "fixed" if len(starts) == 1 else "random"
         summaries = evaluate_controllers(baseline_controllers(params, reward), spec, starts,
                                          count, draw_seed=seed)
         used[label] = ("the fixed start (the random controller: " + f"{count} episodes)"
-                       if len(starts) == 1 or spec == "fixed"
-                       else f"{count} {'fixed' if spec != init else 'random'} starts drawn "
+                       if spec == "fixed"
+                       else f"{count} {'fixed' if init == 'fixed' else 'random'} starts drawn "
                        f"with seed {seed}")
         init = label
         for name, s in summaries.items():
