@@ -7,6 +7,3 @@ env:
   course:
     name: random             # drawn per episode from the environment's generator
     num_gates: 3             # gates per course
-trainer:
-  early_stop:
-    target_success: null     # train the whole budget, as for the slalom (conf/task/slalom.yaml)

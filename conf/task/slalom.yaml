@@ -6,7 +6,3 @@ env:
     max_speed: 0.0           # no current
   course:
     name: slalom             # the three gates above
-trainer:
-  early_stop:
-    target_success: null     # train the whole budget: stopped at the first 97% validation, the
-                             # slalom's NAF (seed 0) passed 96.6% of the test starts, 97.5% without
