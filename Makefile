@@ -11,7 +11,7 @@ SWEEP      ?= outputs/multirun/paper_sweep
 BIN        := $(VENV)/bin
 STAMP      := $(VENV)/.installed
 
-.PHONY: install train test test-fast test-lowest lint bench sweep figures report docs clean
+.PHONY: install train test test-fast test-lowest lint bench sweep tune figures report docs clean
 
 install: $(STAMP)
 
@@ -70,6 +70,24 @@ sweep: install  ## the results sweep: 4 learners x 2 inits x 5 seeds, two jobs a
 	$(BIN)/python -m shiprl -m init=random,fixed algo=naf,ddpg,td3,sac seed=0,1,2,3,4 \
 		hydra/launcher=joblib hydra.launcher.n_jobs=2 trainer.progress_bar=false \
 		hydra.sweep.dir=$(SWEEP) $(ARGS)
+
+# The tuning sweep (README, "Choosing the defaults"): each setting of TUNE_SETTINGS changes one
+# key from the defaults, over TUNE_SEEDS, two jobs at a time; the table judges them on the
+# validation starts only (python -m shiprl.tuning), never on the test starts.
+TUNE          ?= outputs/multirun/tuning
+TUNE_ARGS     ?= algo=naf init=random
+TUNE_SEEDS    ?= 0,1,2,3
+TUNE_SETTINGS ?= defaults algo.lr=5e-4 trainer.updates_per_frame=0.5 \
+                 replay_buffer.batch_size=512 env.num_ships=32
+tune: install  ## the tuning sweep and its validation-only table (TUNE=folder)
+	for s in $(TUNE_SETTINGS); do \
+		o=$$(test "$$s" = defaults || echo "$$s"); \
+		$(BIN)/python -m shiprl -m $(TUNE_ARGS) seed=$(TUNE_SEEDS) $$o \
+			hydra/launcher=joblib hydra.launcher.n_jobs=2 trainer.progress_bar=false \
+			trainer.figures=false hydra.sweep.dir=$(TUNE)/$$(echo "$$s" | tr '=' '_') \
+			|| exit 1; \
+	done
+	$(BIN)/python -m shiprl.tuning $(TUNE)
 
 figures: install  ## figures for a run or multirun folder: make figures RUN=outputs/...
 	$(BIN)/python -m shiprl.plots $(RUN)

@@ -13,11 +13,13 @@ defaults:
 
 seed: 0                      # seeds torch, the environment's start states and the OU noise
 threads: 1                   # torch intra-op threads (1 measured fastest per job on 2 cores)
+device: auto                 # auto (CUDA when torch sees one, else the CPU) | cpu | cuda | cuda:N: env, networks, replay storage, collector, validation
 
 env:
   init: random               # start states; set by the init group (conf/init/)
   num_ships: 16              # ships simulated in one batched environment
   num_envs: 1                # batched environments stepped in series (SerialEnv when > 1)
+  compile: false             # torch.compile the env step's dynamics (pays off at large num_ships; README, Speed)
   params:                    # the paper's Table I, SI units
     time_constant: 5.0       # T, s: turning-rate time constant
     speed: 3.0               # V, m/s: constant forward speed

@@ -276,9 +276,11 @@ BATCH = 256
 SB3_MISSING = "not installed (pip install .[bench])"
 
 
-def _learning_setup(algo: str, overrides: tuple[str, ...] = ()):
+def _learning_setup(algo: str, overrides: tuple[str, ...] = (), all_keys: bool = False):
     """The pipeline's learner, replay buffer (51,200 transitions from random-action
-    rollouts), Adam and soft update, at the paper's sizes and batch 256."""
+    rollouts; as the trainer stores them, only the loss's keys, or with ``all_keys`` every
+    key the collector writes, as the pipeline did before), Adam and soft update, at the
+    paper's sizes and batch 256."""
     from hydra.utils import instantiate
     from torchrl.objectives import SoftUpdate
 
@@ -292,7 +294,10 @@ def _learning_setup(algo: str, overrides: tuple[str, ...] = ()):
     env = make_env(cfg, params, reward_params(cfg))
     learner = make_learner(cfg, params)
     buffer = instantiate(cfg.replay_buffer)
-    buffer.extend(env.rollout(200, break_when_any_done=False).reshape(-1))
+    data = env.rollout(200, break_when_any_done=False)
+    if not all_keys:
+        data = data.select(*learner.loss.in_keys, strict=False)
+    buffer.extend(data.reshape(-1))
     optimizer = instantiate(cfg.optimizer)(learner.param_groups())
     return learner, buffer, optimizer, SoftUpdate(learner.loss, tau=cfg.algo.tau), cfg
 
@@ -301,7 +306,7 @@ def eager_update_runner(algo: str, updates: int) -> Callable[[], int]:
     """The update as the pipeline ran it before :mod:`shiprl.compile`: TorchRL's loss
     module, the optimiser config's Adam (torch's for-loop Adam on the CPU) and TorchRL's
     ``SoftUpdate`` (one ``lerp_`` per tensor)."""
-    learner, buffer, optimizer, target_update, cfg = _learning_setup(algo)
+    learner, buffer, optimizer, target_update, cfg = _learning_setup(algo, all_keys=True)
     learner._fused = None  # DDPG: TorchRL's DDPGLoss, not the fused losses
     clip = cfg.algo.clip_grad_norm
 

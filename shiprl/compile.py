@@ -95,7 +95,7 @@ class CompileOptions:
         if self.cudagraphs and device.type != "cuda":
             raise ValueError(
                 f"compile.cudagraphs=true is invalid on device {device}: CUDA graphs need a "
-                "CUDA device, and shiprl runs on the CPU (set compile.cudagraphs=false)"
+                "CUDA device (set device=cuda, or compile.cudagraphs=false)"
             )
 
 

@@ -71,6 +71,7 @@ class EnvConfig:
     init: str = "random"
     num_ships: int = 16
     num_envs: int = 1
+    compile: bool = False
     params: ShipParamsConfig = field(default_factory=ShipParamsConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     current: CurrentConfig = field(default_factory=CurrentConfig)
@@ -198,6 +199,7 @@ class CompileConfig:
 class ShipRLConfig:
     seed: int = 0
     threads: int = 1
+    device: str = "auto"
     env: EnvConfig = field(default_factory=EnvConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     replay_buffer: TensorDictReplayBufferConfig = field(

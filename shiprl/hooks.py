@@ -19,6 +19,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.trainers import DefaultOptimizationStepper, Trainer, TrainerHookBase
 
 from shiprl.compile import CompileOptions, ForeachSoftUpdate, make_update
+from shiprl.envs.dynamics import check_action
 from shiprl.rollout import rollout, summarize
 
 EPISODE_COLUMNS = ["episode", "frames", "return", "length", "success", "out_of_bounds",
@@ -175,9 +176,10 @@ class GreedyEvaluator(TrainerHookBase):
     def __init__(self, policy, starts: torch.Tensor, params, reward, run_dir: Path,
                  every_frames: int, recorder: EpisodeRecorder, clock: RunClock,
                  target: float = 0.97, stop_at: float | None = None,
-                 patience: int | None = None, seed: int = 0):
+                 patience: int | None = None, seed: int = 0, device="cpu"):
         self.policy, self.starts, self.params, self.reward = policy, starts, params, reward
         self.seed = seed  # what the validation episodes draw (random courses)
+        self.device = device  # where the validation ships sail (the policy's device)
         self.every_frames = every_frames
         self.recorder, self.clock = recorder, clock
         self.target, self.stop_at, self.patience = target, stop_at, patience
@@ -206,7 +208,7 @@ class GreedyEvaluator(TrainerHookBase):
     def evaluate(self, frames: int) -> dict:
         self.last_frames = frames
         summary = summarize(rollout(self.policy, self.starts, self.params, self.reward,
-                                    seed=self.seed))
+                                    seed=self.seed, device=self.device))
         episodes, wall = self.recorder.episodes, self.clock.elapsed()
         self.table.append([[frames, episodes, wall] + [summary[k] for k in EVAL_COLUMNS[3:]]])
         self.rows += 1
@@ -256,6 +258,23 @@ class StatelessHook(TrainerHookBase):
 
     def load_state_dict(self, state: dict) -> None:
         pass
+
+
+class ActionCheck(StatelessHook):
+    """The environment's non-finite action check, once per collected batch instead of once
+    per step (one host synchronisation per batch; the training environment is built with
+    ``check_actions=False``). Register it first: a batch with a NaN or Inf action is refused
+    before any other hook, the replay buffer included, sees it."""
+
+    def __init__(self, params):
+        self.params = params
+
+    def register(self, trainer: Trainer, name: str = "action_check") -> None:
+        trainer.register_op("batch_process", self)
+
+    def __call__(self, batch: TensorDictBase) -> TensorDictBase:
+        check_action(batch.get("action"), self.params)
+        return batch
 
 
 class ExplorationAnnealer(StatelessHook):
@@ -317,8 +336,10 @@ class RandomStreams(TrainerHookBase):
         trainer.register_module(name, self)
 
     def state_dict(self) -> dict:
+        cuda = torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else []
         return {
             "torch": torch.get_rng_state(),
+            "cuda": cuda,  # the CUDA generators' states, when the run uses CUDA
             "envs": [g.get_state() for g in self.generators()],
             "carrier": self.collector._carrier.to_dict(),
             "carrier_batch": list(self.collector._carrier.batch_size),
@@ -326,6 +347,9 @@ class RandomStreams(TrainerHookBase):
 
     def load_state_dict(self, state: dict) -> None:
         torch.set_rng_state(state["torch"])
+        cuda = state.get("cuda") or []
+        if cuda and torch.cuda.is_available() and len(cuda) == torch.cuda.device_count():
+            torch.cuda.set_rng_state_all([s.cpu() for s in cuda])
         for generator, saved in zip(self.generators(), state["envs"], strict=True):
             generator.set_state(saved)
         self.collector._carrier = TensorDict.from_dict(

@@ -388,12 +388,19 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {err}", file=sys.stderr)
             return 2
         return 0
+    return publish(args.folder, "report.md", lambda: build_report(
+        args.folder, not args.no_baselines, args.num_starts, args.start_seed))
+
+
+def publish(folder: str | Path, filename: str, build) -> int:
+    """Print the Markdown ``build()`` returns and save it as ``folder/filename``; a bad
+    folder is one line on stderr and exit status 2."""
     try:
-        text = build_report(args.folder, not args.no_baselines, args.num_starts, args.start_seed)
+        text = build()
     except (ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    out = Path(args.folder) / "report.md"
+    out = Path(folder) / filename
     out.write_text(text)
     print(text)
     print(f"written to {out}")

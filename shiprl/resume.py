@@ -7,7 +7,8 @@ the frame count, the episode numbering and the evaluation rows carry on where th
 left them (rows written after it, by a run that was killed, are cut back first).
 
 Only keys that do not change what was learned so far may be overridden: the training length,
-the evaluation and trainer schedules, threads and the logger's options.
+the evaluation and trainer schedules, threads, the device (a run trained on a GPU may
+continue on the CPU) and the logger's options.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from omegaconf import OmegaConf
 from shiprl.configs import ShipRLConfig
 from shiprl.validation import ConfigError, validate_config
 
-RESUMABLE_PREFIXES = ("collector.total_frames", "trainer.", "eval.", "threads", "logger.")
+RESUMABLE_PREFIXES = ("collector.total_frames", "trainer.", "eval.", "threads", "device",
+                      "logger.")
 
 log = logging.getLogger("shiprl")
 

@@ -49,21 +49,24 @@ def rollout(
     reward: RewardParams | None = None,
     record_paths: bool = False,
     seed: int = 0,
+    device: torch.device | str = "cpu",
 ) -> RolloutResult:
     """Roll ``controller`` from every start state until each ship passes (the last gate),
     leaves or times out. ``seed`` seeds what the environment draws (currents not given,
-    random courses)."""
+    random courses); ``device`` is where the ships are simulated and the controller is fed
+    (the results come back as NumPy arrays)."""
     params = params or ShipParams()
-    starts = torch.as_tensor(starts, dtype=torch.float32)
+    device = torch.device(device)
+    starts = torch.as_tensor(starts, dtype=torch.float32, device=device)
     starts = starts.reshape(-1, starts.shape[-1] if starts.dim() > 1 else 4)
     m = starts.shape[0]
-    env = ShipSteeringEnv(num_ships=m, params=params, reward=reward, seed=seed)
+    env = ShipSteeringEnv(num_ships=m, params=params, reward=reward, seed=seed, device=device)
     td = env.reset_to(starts)
     if params.has_current:
         starts = torch.cat((starts[:, :4], td["current"]), -1)
-    active = torch.ones(m, dtype=torch.bool)
-    steps = torch.zeros(m, dtype=torch.int64)
-    returns = torch.zeros(m, dtype=torch.float64)
+    active = torch.ones(m, dtype=torch.bool, device=device)
+    steps = torch.zeros(m, dtype=torch.int64, device=device)
+    returns = torch.zeros(m, dtype=torch.float64, device=device)
     outcome = np.full(m, TIMED_OUT, dtype=object)
     path_steps = [starts[:, :2].clone()] if record_paths else None
     gates_passed = td.get("gates_passed", None)
@@ -72,10 +75,12 @@ def rollout(
         # finished ships would otherwise pay for the slowest one); the others get 0.
         obs = td["observation"]
         if bool(active.all()):
-            action = torch.as_tensor(controller(obs), dtype=torch.float32).reshape(m, 1)
+            action = torch.as_tensor(controller(obs), dtype=torch.float32,
+                                     device=device).reshape(m, 1)
         else:
-            action = torch.zeros(m, 1)
-            picked = torch.as_tensor(controller(obs[active]), dtype=torch.float32)
+            action = torch.zeros(m, 1, device=device)
+            picked = torch.as_tensor(controller(obs[active]), dtype=torch.float32,
+                                     device=device)
             action[active] = picked.reshape(-1, 1)
         td["action"] = action
         td = env.step(td)
@@ -84,8 +89,8 @@ def rollout(
         returns += torch.where(active, nxt["reward"].squeeze(-1).double(), 0.0)
         passed = nxt["success"].squeeze(-1) & active
         left = nxt["out_of_bounds"].squeeze(-1) & active
-        outcome[passed.numpy()] = PASSED
-        outcome[left.numpy()] = OUT_OF_BOUNDS
+        outcome[passed.cpu().numpy()] = PASSED
+        outcome[left.cpu().numpy()] = OUT_OF_BOUNDS
         if record_paths:
             path_steps.append(nxt["observation"][:, :2].clone())
         td = nxt.exclude("reward", "done", "terminated", "truncated")
@@ -96,13 +101,14 @@ def rollout(
         active &= ~nxt["done"].squeeze(-1)
     paths = None
     if record_paths:
-        stacked = torch.stack(path_steps, 1).numpy()  # [M, T + 1, 2]
+        stacked = torch.stack(path_steps, 1).cpu().numpy()  # [M, T + 1, 2]
         paths = [stacked[i, : int(steps[i]) + 1] for i in range(m)]
     gates = courses = None
     if params.has_course:
-        gates, courses = td["gates_passed"].squeeze(-1).numpy(), td["course"].numpy()
-    return RolloutResult(starts.numpy(), outcome.astype(str), steps.numpy(), returns.numpy(),
-                         paths, gates, courses)
+        gates = td["gates_passed"].squeeze(-1).cpu().numpy()
+        courses = td["course"].cpu().numpy()
+    return RolloutResult(starts.cpu().numpy(), outcome.astype(str), steps.cpu().numpy(),
+                         returns.cpu().numpy(), paths, gates, courses)
 
 
 def summarize(result: RolloutResult) -> dict:

@@ -36,6 +36,7 @@ from shiprl.envs import RewardParams, ShipParams, ShipSteeringEnv, sample_starts
 from shiprl.envs.task import observation_layout, sample_currents
 from shiprl.export import export_policy
 from shiprl.hooks import (
+    ActionCheck,
     EpisodeRecorder,
     ExplorationAnnealer,
     GreedyEvaluator,
@@ -45,20 +46,29 @@ from shiprl.hooks import (
     TargetUpdater,
 )
 from shiprl.rollout import rollout, success_by_current, summarize
-from shiprl.validation import ConfigError, reward_params, ship_params, validate_config
+from shiprl.validation import (
+    ConfigError,
+    reward_params,
+    run_device,
+    ship_params,
+    validate_config,
+)
 
 log = logging.getLogger(__name__)
 CHECKPOINT_DIR = "checkpoints"
 
 
 # --------------------------------------------------------------------------- factories
-def make_env(cfg: DictConfig, params: ShipParams, reward: RewardParams) -> EnvBase:
+def make_env(cfg: DictConfig, params: ShipParams, reward: RewardParams,
+             device: torch.device | str = "cpu") -> EnvBase:
     """Batched ship environment(s) with the transforms the pipeline needs: InitTracker (the
-    OU noise restarts with each episode) and RewardSum (episode returns)."""
+    OU noise restarts with each episode) and RewardSum (episode returns). Actions are checked
+    once per collected batch (:class:`shiprl.hooks.ActionCheck`), not on every step."""
 
     def one_env() -> ShipSteeringEnv:
         return ShipSteeringEnv(cfg.env.num_ships, init=cfg.env.init, params=params,
-                               reward=reward)
+                               reward=reward, device=device, check_actions=False,
+                               compile=cfg.env.compile)
 
     base = one_env() if cfg.env.num_envs == 1 else SerialEnv(cfg.env.num_envs, one_env)
     env = TransformedEnv(base, Compose(InitTracker(), RewardSum()))
@@ -66,13 +76,15 @@ def make_env(cfg: DictConfig, params: ShipParams, reward: RewardParams) -> EnvBa
     return env
 
 
-def make_learner(cfg: DictConfig, params: ShipParams) -> Algorithm:
+def make_learner(cfg: DictConfig, params: ShipParams,
+                 device: torch.device | str = "cpu") -> Algorithm:
     """The learner of ``algo.name`` (:data:`shiprl.algorithms.ALGORITHMS`): its greedy
     policy, collector policy with exploration, loss and optimiser parameter groups."""
-    return ALGORITHMS[cfg.algo.name](cfg.algo, cfg.exploration, params)
+    return ALGORITHMS[cfg.algo.name](cfg.algo, cfg.exploration, params, device)
 
 
-def make_collector(cfg: DictConfig, env: EnvBase, policy) -> Collector:
+def make_collector(cfg: DictConfig, env: EnvBase, policy,
+                   device: torch.device | str = "cpu") -> Collector:
     return Collector(
         env,
         policy,
@@ -80,15 +92,30 @@ def make_collector(cfg: DictConfig, env: EnvBase, policy) -> Collector:
         total_frames=cfg.collector.total_frames,
         init_random_frames=cfg.collector.init_random_frames,
         exploration_type=ExplorationType.RANDOM,
+        device=device,
     )
+
+
+def make_replay_buffer(cfg: DictConfig, device: torch.device | str = "cpu"):
+    """TorchRL's replay buffer of ``replay_buffer``, its storage on the run's device."""
+    return instantiate(OmegaConf.merge(cfg.replay_buffer, {"storage": {"device": str(device)}}))
 
 
 class FlatReplayBufferTrainer(ReplayBufferTrainer):
     """Stores each collected batch as individual transitions (ships x time flattened),
-    leaving the batch itself untouched for the other hooks."""
+    leaving the batch itself untouched for the other hooks.
+
+    ``keys``: only these entries are stored (the loss's ``in_keys``, of those the collector
+    writes); the collector writes about 19, the losses read 6, and sampling the others cost
+    most of a millisecond per update (README, Speed). None stores everything."""
+
+    def __init__(self, replay_buffer, batch_size: int, keys=None):
+        super().__init__(replay_buffer, batch_size=batch_size)
+        self.keys = None if keys is None else list(keys)
 
     def extend(self, batch):
-        self.replay_buffer.extend(batch.reshape(-1))
+        stored = batch if self.keys is None else batch.select(*self.keys, strict=False)
+        self.replay_buffer.extend(stored.reshape(-1))
         return batch
 
     def register(self, trainer: Trainer, name: str = "replay_buffer") -> None:
@@ -166,10 +193,12 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     params, reward = ship_params(cfg), reward_params(cfg)
-    env = make_env(cfg, params, reward)
-    learner = make_learner(cfg, params)
-    collector = make_collector(cfg, env, compile_policy(learner.collector_policy, cfg.compile))
-    replay_buffer = instantiate(cfg.replay_buffer)
+    device = run_device(cfg)
+    env = make_env(cfg, params, reward, device)
+    learner = make_learner(cfg, params, device)
+    collector = make_collector(cfg, env, compile_policy(learner.collector_policy, cfg.compile),
+                               device)
+    replay_buffer = make_replay_buffer(cfg, device)
     optimizer = instantiate(cfg.optimizer)(learner.param_groups())
     updates = round(cfg.collector.frames_per_batch * cfg.trainer.updates_per_frame)
     clip = cfg.algo.clip_grad_norm
@@ -195,11 +224,11 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
             run_dir / CHECKPOINT_DIR, keep_last=cfg.trainer.keep_checkpoints
         ),
     )
+    ActionCheck(params).register(trainer)  # first: no hook sees a batch it refuses
     recorder = EpisodeRecorder(run_dir, stride=cfg.trainer.trajectory_stride)
     recorder.register(trainer)  # before the replay buffer hook: it reads the raw batch
-    FlatReplayBufferTrainer(replay_buffer, batch_size=cfg.replay_buffer.batch_size).register(
-        trainer
-    )
+    FlatReplayBufferTrainer(replay_buffer, batch_size=cfg.replay_buffer.batch_size,
+                            keys=learner.loss.in_keys).register(trainer)
     TargetUpdater(SoftUpdate(learner.loss, tau=cfg.algo.tau), learner).register(trainer)
     if learner.exploration is not None:
         ExplorationAnnealer(learner.exploration).register(trainer)
@@ -212,7 +241,7 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
         learner.greedy, evaluation_starts(cfg, params, "validation"), params, reward,
         run_dir, cfg.eval.every_frames, recorder, clock, target=cfg.eval.target_success,
         stop_at=stop.target_success, patience=stop.patience,
-        seed=evaluation_seed(cfg, "validation"),
+        seed=evaluation_seed(cfg, "validation"), device=device,
     )
     evaluator.register(trainer)
     RandomStreams(collector, lambda: env_generators(env)).register(trainer)  # last
@@ -283,7 +312,7 @@ def prepare(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> Train
         checkpoint, damaged = resumable_checkpoint(cfg, run_dir)
         for line in damaged:
             log.warning("skipping %s; resuming from %s", line, checkpoint.name)
-        graph.trainer.load_from_file(checkpoint)
+        graph.trainer.load_from_file(checkpoint, map_location=run_device(cfg))
         done = graph.trainer.collected_frames
         log.info("resumed from %s at %d frames", checkpoint, done)
     return graph
@@ -362,6 +391,7 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
         "optim_steps": trainer._optim_count,
         "wall_time_s": graph.clock.elapsed(),
         "threads": cfg.threads,
+        "device": str(run_device(cfg)),
     }
     (run_dir / "summary.json").write_text(json.dumps(_no_nan(summary), indent=2) + "\n")
     OmegaConf.save(cfg, run_dir / "config.yaml")

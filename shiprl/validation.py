@@ -10,10 +10,12 @@ from __future__ import annotations
 import math
 from dataclasses import fields, replace
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 
 from shiprl.algorithms import ALGORITHMS
 from shiprl.compile import CompileOptions
+from shiprl.device import resolve_device
 from shiprl.envs import RewardParams, ShipParams
 from shiprl.envs.dynamics import CourseParams, CurrentParams
 from shiprl.envs.ship_env import INITS
@@ -84,6 +86,14 @@ def reward_params(cfg: DictConfig | None) -> RewardParams:
         raise ConfigError(f"env.reward.{err}") from None
 
 
+def run_device(cfg: DictConfig) -> torch.device:
+    """The device of ``cfg.device`` (``auto`` resolved), or the config error naming it."""
+    try:
+        return resolve_device(cfg.get("device", "auto"))
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+
+
 def validate_config(cfg: DictConfig) -> None:
     """Raise :class:`ConfigError` for the first out-of-range value of ``cfg``."""
     algos = tuple(ALGORITHMS)
@@ -92,6 +102,7 @@ def validate_config(cfg: DictConfig) -> None:
     ship_params(cfg)
     reward_params(cfg)
     _check(cfg.threads >= 1, "threads", cfg.threads, "an integer >= 1")
+    device = run_device(cfg)
     _check(cfg.seed >= 0, "seed", cfg.seed, "an integer >= 0")
     _check(cfg.env.num_ships >= 1, "env.num_ships", cfg.env.num_ships, "an integer >= 1")
     _check(cfg.env.num_envs >= 1, "env.num_envs", cfg.env.num_envs, "an integer >= 1")
@@ -160,6 +171,6 @@ def validate_config(cfg: DictConfig) -> None:
     _positive(cfg, "optimizer.eps")
     if "compile" in cfg:
         try:
-            CompileOptions.from_config(cfg.compile).check_device("cpu")
+            CompileOptions.from_config(cfg.compile).check_device(device)
         except ValueError as err:
             raise ConfigError(str(err)) from None

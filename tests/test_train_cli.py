@@ -236,6 +236,24 @@ def test_warm_up_frames_go_into_the_replay_buffer(tmp_path):
     assert graph.trainer._optim_count == 2 * 64  # updates start once 256 frames are in
 
 
+@pytest.mark.parametrize("algo", ["naf", "ddpg"])
+def test_the_replay_buffer_stores_only_what_the_loss_reads(tmp_path, algo):
+    from shiprl.configs import compose_config
+    from shiprl.trainer import build
+
+    cfg = compose_config([*TINY, f"algo={algo}", "collector.total_frames=256",
+                          "eval.every_frames=0", "trainer.early_stop.target_success=null"])
+    graph = build(cfg, tmp_path)
+    graph.trainer.train()
+    storage = graph.trainer._modules["replay_buffer"].replay_buffer.storage
+    keys = set(storage[:].keys(True, True))
+    # what TorchRL's losses (and NAFLoss) read from a replay batch, and the "index" that
+    # TorchRL's tensordict writer adds; none of the other keys the collector writes
+    assert keys == {"observation", "action", ("next", "observation"), ("next", "reward"),
+                    ("next", "done"), ("next", "terminated"), "index"}
+    assert graph.trainer._optim_count == 2 * 32  # the updates ran on those batches
+
+
 # ----------------------------------------------------------------------------- model selection
 SELECTION = ["env.params.max_steps=400", "eval.validation_starts=64", "eval.test_starts=64",
              "collector.total_frames=1024"]

@@ -39,6 +39,7 @@ class Algorithm(ABC):
         exploration: the ``exploration`` config section (the OU process of the learners
             that use it).
         params: the task's constants (rate bound, field, gate).
+        device: where the networks, the loss (targets included) and the exploration live.
     """
 
     #: the ``algo.name`` this class answers to
@@ -48,15 +49,23 @@ class Algorithm(ABC):
     #: config keys of ``algo`` holding hidden layer sizes -> exact number of layers (None: any)
     layer_keys: ClassVar[dict[str, int | None]]
 
-    def __init__(self, algo: DictConfig, exploration: DictConfig, params: ShipParams):
+    def __init__(self, algo: DictConfig, exploration: DictConfig, params: ShipParams,
+                 device: torch.device | str = "cpu"):
         self.cfg, self.exploration_cfg, self.params = algo, exploration, params
+        self.device = torch.device(device)
         # One ship's action spec: the losses' bounds and the exploration's projection; it
         # broadcasts over any batch of ships.
-        self.action_spec = rate_spec(params)
+        self.action_spec = rate_spec(params).to(self.device)
         self.greedy, self.policy = self._make_policies()
-        self.loss = self._make_loss()
+        # The networks move before the loss is built, so that the loss's parameters and
+        # target copies are made on the device and stay shared with the policies.
+        self.greedy.to(self.device)
+        self.policy.to(self.device)
+        self.loss = self._make_loss().to(self.device)
         self.loss.make_value_estimator(gamma=algo.gamma)
         self.exploration = self._make_exploration()
+        if self.exploration is not None:
+            self.exploration.to(self.device)
         self.collector_policy = (self.policy if self.exploration is None
                                  else TensorDictSequential(self.policy, self.exploration))
 

@@ -35,7 +35,7 @@ class DDPG(Algorithm):
     def _critic(self) -> ValueOperator:
         algo = self.cfg
         critic = DDPGCritic(self.params, tuple(algo.critic_hidden), algo.features,
-                            algo.critic_final_init)
+                            algo.critic_final_init).to(self.device)
         self.critic_net = critic
         return ValueOperator(critic, in_keys=["observation", "action"])
 

@@ -35,6 +35,7 @@ __all__ = [
     "CurrentParams",
     "CourseParams",
     "wrap_angle",
+    "check_action",
     "clip_action",
     "euler_step",
     "crosses_segment",
@@ -237,14 +238,21 @@ def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
     return torch.remainder(angle + math.pi, 2.0 * math.pi) - math.pi
 
 
-def clip_action(action: torch.Tensor, params: ShipParams) -> torch.Tensor:
-    """Clip the desired turning rate to the bound; a non-finite action is an error."""
+def check_action(action: torch.Tensor, params: ShipParams) -> None:
+    """Raise a ValueError naming the non-finite values of ``action`` (one host check)."""
     if not bool(torch.isfinite(action).all()):
         bad = action[~torch.isfinite(action)].flatten()[:5].tolist()
         raise ValueError(
             f"action contains non-finite values {bad}: expected finite turning rates in rad/s "
             f"(out-of-range values are clipped to +-{params.max_rate:.6f})"
         )
+
+
+def clip_action(action: torch.Tensor, params: ShipParams, check: bool = True) -> torch.Tensor:
+    """Clip the desired turning rate to the bound; a non-finite action is an error
+    (``check=False`` leaves that check to the caller, e.g. once per collected batch)."""
+    if check:
+        check_action(action, params)
     return action.clamp(-params.max_rate, params.max_rate)
 
 
@@ -336,6 +344,7 @@ def transition(
     params: ShipParams,
     current: torch.Tensor | None = None,
     gate: torch.Tensor | None = None,
+    check_action: bool = True,
 ) -> StepResult:
     """Advance ships one step: clip the action, integrate, detect the gate and the walls.
 
@@ -346,8 +355,10 @@ def transition(
             the result carries the ground velocity of the step (displacement / D).
         gate: [..., 4] (ax, ay, bx, by) the gate each ship steers for, or None (the paper's
             gate of ``params``); the reward is taken towards its centre.
+        check_action: refuse a non-finite action (a host synchronisation on every step; a
+            caller may check whole batches instead and pass False).
     """
-    rate = clip_action(action, params)
+    rate = clip_action(action, params, check_action)
     if rate.shape == state.shape[:-1] + (1,):
         rate = rate.squeeze(-1)
     next_state = euler_step(state, rate, params, current)

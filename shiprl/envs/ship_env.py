@@ -128,6 +128,10 @@ class ShipSteeringEnv(EnvBase):
         reward: :class:`RewardParams` (kind "paper" or "time", success bonus, failure penalty).
         seed: seed of the environment's own ``torch.Generator`` (random starts).
         device, dtype: where and in which float type ships are simulated (float32 default).
+        check_actions: refuse a non-finite action on every step (one host synchronisation
+            per step). The trainer turns it off and checks each collected batch instead.
+        compile: step the dynamics through ``torch.compile`` (one fused kernel loop instead
+            of dozens of small ones; worth its compile time at large ``num_ships``).
     """
 
     batch_locked = True
@@ -141,6 +145,8 @@ class ShipSteeringEnv(EnvBase):
         seed: int | None = None,
         device: str | torch.device = "cpu",
         dtype: torch.dtype = torch.float32,
+        check_actions: bool = True,
+        compile: bool = False,
     ):
         if isinstance(num_ships, bool) or not isinstance(num_ships, int) or not (
             1 <= num_ships <= MAX_BATCH
@@ -157,6 +163,8 @@ class ShipSteeringEnv(EnvBase):
         self.reward_params = reward if reward is not None else RewardParams()
         self.init = init
         self.dtype = dtype
+        self.check_actions = check_actions
+        self._course_step = torch.compile(course_step, dynamic=False) if compile else course_step
         self._generator = torch.Generator(device=self.device)
         self._make_specs()
         self.set_seed(0 if seed is None else seed)
@@ -294,7 +302,8 @@ class ShipSteeringEnv(EnvBase):
         current = tensordict.get("current") if p.has_current else None
         course = tensordict.get("course") if p.has_course else None
         passed = tensordict.get("gates_passed").squeeze(-1) if p.has_course else None
-        stepped = course_step(state, action, p, current, course, passed)
+        stepped = self._course_step(state, action, p, current, course, passed,
+                                    self.check_actions)
         result = stepped.result
         steps = tensordict.get("step_count") + 1
         success = stepped.success.unsqueeze(-1)
