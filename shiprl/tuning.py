@@ -55,25 +55,39 @@ class Setting:
         return (-len(self.reached_frames) / len(self.seeds), frames, self.name)
 
 
-def setting_of(job: Path) -> str:
-    """A job's setting: its overrides from ``.hydra/overrides.yaml``, less the ignored ones,
-    joined by spaces; "defaults" when none is left."""
+def overrides_of(job: Path) -> set[str]:
+    """A job's overrides from ``.hydra/overrides.yaml``, less the ignored ones."""
     path = job / ".hydra" / "overrides.yaml"
     overrides = list(OmegaConf.load(path)) if path.is_file() else []
-    kept = [o for o in overrides or [] if not str(o).startswith(IGNORED_PREFIXES)]
-    return " ".join(sorted(str(o) for o in kept)) or "defaults"
+    return {str(o) for o in overrides if not str(o).startswith(IGNORED_PREFIXES)}
+
+
+def setting_of(job: Path, common: set[str] = frozenset()) -> str:
+    """A job's setting: its overrides less those ``common`` to every job of the sweep,
+    sorted and joined by spaces; "defaults" when none is left."""
+    return " ".join(sorted(overrides_of(job) - common)) or "defaults"
+
+
+def finished_jobs(folder: str | Path) -> list[Path]:
+    return [job for job in job_dirs(folder) if (job / "summary.json").is_file()]
+
+
+def common_overrides(jobs: list[Path]) -> set[str]:
+    """The overrides every job shares (e.g. ``algo=naf init=random``)."""
+    sets = [overrides_of(job) for job in jobs]
+    return set.intersection(*sets) if sets else set()
 
 
 def load_settings(folder: str | Path) -> list[Setting]:
     """Every finished job of ``folder`` (and of the multirun folders inside it), grouped by
-    setting, best first."""
+    setting (less the overrides all jobs share), best first."""
     groups: dict[str, Setting] = {}
-    for job in job_dirs(folder):
-        if not (job / "summary.json").is_file():
-            continue
+    jobs = finished_jobs(folder)
+    common = common_overrides(jobs)
+    for job in jobs:
         s = load_summary(job / "summary.json")
         first = s["first_validation_target"] or {}
-        name = setting_of(job)
+        name = setting_of(job, common)
         group = groups.setdefault(name, Setting(name, [], float(first.get("success", 0.97)),
                                                 [], [], [], [], []))
         group.seeds.append(int(s["seed"]))
@@ -113,7 +127,9 @@ def markdown_table(settings: list[Setting]) -> str:
 def build_table(folder: str | Path) -> str:
     settings = load_settings(folder)
     target = settings[0].target
-    note = (f"Validation only (eval.validation_starts, seed eval.validation_seed); the test "
+    common = " ".join(sorted(common_overrides(finished_jobs(folder)))) or "none"
+    note = (f"Every job's overrides: {common}; a setting adds its own. "
+            f"Validation only (eval.validation_starts, seed eval.validation_seed); the test "
             f"starts are not read. 'Reached': seeds whose periodic validation reached "
             f"{target:.0%} success; frames and time to it are medians over those seeds. Best "
             "first: most seeds reaching the target, then fewest frames to it.")

@@ -39,14 +39,15 @@ def test_settings_are_grouped_by_overrides_and_ranked_on_validation(tmp_path):
     _job(other, 0, ["algo=naf", "algo.lr=5e-4"], 0, 102400, 0.976, 102400, 250.0, test=0.1)
     _job(other, 1, ["algo.lr=5e-4", "algo=naf"], 1, 122880, 0.97, 122880, 300.0, test=0.1)
     settings = load_settings(sweep)
-    assert [s.name for s in settings] == ["algo.lr=5e-4 algo=naf", "algo=naf"]
+    assert [s.name for s in settings] == ["algo.lr=5e-4", "defaults"]
     lr, default = settings
     assert sorted(lr.seeds) == [0, 1] and sorted(default.seeds) == [0, 1, 2]
     assert default.reached_frames == [40960, 81920]
     table = build_table(sweep)
-    assert ("| algo.lr=5e-4 algo=naf | 0, 1 | 2/2 | 112,640 | 225 | 0.973 (0.970) | 112,640 "
+    assert "Every job's overrides: algo=naf; a setting adds its own." in table
+    assert ("| algo.lr=5e-4 | 0, 1 | 2/2 | 112,640 | 225 | 0.973 (0.970) | 112,640 "
             "| 275 |") in table
-    assert "| algo=naf | 0, 1, 2 | 2/3 | 61,440 | 123 | 0.950 (0.900) | 95,573 | 233 |" in table
+    assert "| defaults | 0, 1, 2 | 2/3 | 61,440 | 123 | 0.950 (0.900) | 95,573 | 233 |" in table
 
 
 def test_a_job_without_overrides_is_the_defaults_and_main_writes_the_table(tmp_path, capsys):
