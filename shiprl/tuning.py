@@ -32,8 +32,8 @@ from shiprl.report import job_dirs, load_summary, publish
 IGNORED_PREFIXES = ("seed=", "trainer.progress_bar=", "trainer.figures=", "hydra",
                     "threads=")
 COLUMNS = ("setting", "seeds", "reached 97% val.", "frames to 97% (median)",
-           "time to 97% (median, s)", "best val. success: mean (min)", "frames trained (mean)",
-           "wall time (mean, s)")
+           "updates to 97% (median)", "time to 97% (median, s)",
+           "best val. success: mean (min)", "frames trained (mean)", "wall time (mean, s)")
 
 
 @dataclass
@@ -44,6 +44,7 @@ class Setting:
     seeds: list[int]
     target: float
     reached_frames: list[float]
+    reached_updates: list[float]
     reached_wall: list[float]
     best_success: list[float]
     frames: list[float]
@@ -68,6 +69,17 @@ def setting_of(job: Path, common: set[str] = frozenset()) -> str:
     return " ".join(sorted(overrides_of(job) - common)) or "defaults"
 
 
+def updates_at(job: Path, frames: int) -> float:
+    """The optimisation steps a job had made when it had collected ``frames`` frames, from
+    its config: ``round(frames_per_batch * updates_per_frame)`` after every batch once
+    ``init_random_frames`` are in (the trainer's schedule). With the frames, it is what a
+    setting costs: a frame is cheap, an update is most of a step's time."""
+    cfg = OmegaConf.load(job / "config.yaml")
+    per_batch, warm = cfg.collector.frames_per_batch, cfg.collector.init_random_frames
+    batches = sum(1 for k in range(1, frames // per_batch + 1) if k * per_batch >= warm)
+    return float(batches * round(per_batch * cfg.trainer.updates_per_frame))
+
+
 def finished_jobs(folder: str | Path) -> list[Path]:
     return [job for job in job_dirs(folder) if (job / "summary.json").is_file()]
 
@@ -89,10 +101,11 @@ def load_settings(folder: str | Path) -> list[Setting]:
         first = s["first_validation_target"] or {}
         name = setting_of(job, common)
         group = groups.setdefault(name, Setting(name, [], float(first.get("success", 0.97)),
-                                                [], [], [], [], []))
+                                                [], [], [], [], [], []))
         group.seeds.append(int(s["seed"]))
         if first.get("frames") is not None:
             group.reached_frames.append(float(first["frames"]))
+            group.reached_updates.append(updates_at(job, int(first["frames"])))
             group.reached_wall.append(float(first["wall_time_s"]))
         best = s.get("best") or {}
         group.best_success.append(float(best.get("success_rate", math.nan)))
@@ -115,6 +128,7 @@ def markdown_table(settings: list[Setting]) -> str:
             ", ".join(str(s) for s in sorted(g.seeds)),
             f"{len(g.reached_frames)}/{len(g.seeds)}",
             _median(g.reached_frames, ",.0f"),
+            _median(g.reached_updates, ",.0f"),
             _median(g.reached_wall, ".0f"),
             f"{np.mean(g.best_success):.3f} ({min(g.best_success):.3f})",
             f"{np.mean(g.frames):,.0f}",

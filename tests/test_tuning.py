@@ -24,6 +24,9 @@ def _job(folder: Path, number: int, overrides: list[str], seed: int, reached: in
                                     "wall_time_s": None if reached is None else reached / 500},
     }
     (job / "summary.json").write_text(json.dumps(summary))
+    (job / "config.yaml").write_text(
+        "collector: {frames_per_batch: 1024, init_random_frames: 10240}\n"
+        "trainer: {updates_per_frame: 0.25}\n")
 
 
 def test_settings_are_grouped_by_overrides_and_ranked_on_validation(tmp_path):
@@ -45,16 +48,20 @@ def test_settings_are_grouped_by_overrides_and_ranked_on_validation(tmp_path):
     assert default.reached_frames == [40960, 81920]
     table = build_table(sweep)
     assert "Every job's overrides: algo=naf; a setting adds its own." in table
-    assert ("| algo.lr=5e-4 | 0, 1 | 2/2 | 112,640 | 225 | 0.973 (0.970) | 112,640 "
+    # updates: 256 per batch of 1024 frames from the 10th batch (10240 warm-up frames) on,
+    # e.g. 102400 frames: batches 10 to 100, 91 x 256 = 23296; 122880: 111 x 256 = 28416
+    assert ("| algo.lr=5e-4 | 0, 1 | 2/2 | 112,640 | 25,856 | 225 | 0.973 (0.970) | 112,640 "
             "| 275 |") in table
-    assert "| defaults | 0, 1, 2 | 2/3 | 61,440 | 123 | 0.950 (0.900) | 95,573 | 233 |" in table
+    assert ("| defaults | 0, 1, 2 | 2/3 | 61,440 | 13,056 | 123 | 0.950 (0.900) | 95,573 "
+            "| 233 |") in table
 
 
 def test_a_job_without_overrides_is_the_defaults_and_main_writes_the_table(tmp_path, capsys):
     _job(tmp_path, 0, [], 3, None, 0.5, 1024, 5.0)
     assert setting_of(tmp_path / "0") == "defaults"
     assert main([str(tmp_path)]) == 0
-    assert "| defaults | 3 | 0/1 | - | - | 0.500 (0.500) | 1,024 | 5 |" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "| defaults | 3 | 0/1 | - | - | - | 0.500 (0.500) | 1,024 | 5 |" in out
     assert (tmp_path / "tuning.md").is_file()
 
 
