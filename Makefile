@@ -77,8 +77,8 @@ sweep: install  ## the results sweep: 4 learners x 2 inits x 5 seeds, two jobs a
 TUNE          ?= outputs/multirun/tuning
 TUNE_ARGS     ?= algo=naf init=random
 TUNE_SEEDS    ?= 0,1,2,3
-TUNE_SETTINGS ?= defaults algo.lr=5e-4 trainer.updates_per_frame=0.5 \
-                 replay_buffer.batch_size=512 env.num_ships=32
+TUNE_SETTINGS ?= defaults env.num_ships=16 algo.lr=5e-4 trainer.updates_per_frame=0.5 \
+                 replay_buffer.batch_size=512
 tune: install  ## the tuning sweep and its validation-only table (TUNE=folder)
 	for s in $(TUNE_SETTINGS); do \
 		o=$$(test "$$s" = defaults || echo "$$s"); \
