@@ -81,21 +81,28 @@ def updates_at(job: Path, frames: int) -> float:
 
 
 def finished_jobs(folder: str | Path) -> list[Path]:
-    return [job for job in job_dirs(folder) if (job / "summary.json").is_file()]
+    """The jobs of ``folder`` (and of the multirun folders inside it) with a summary.json;
+    an error if there is none."""
+    jobs = [job for job in job_dirs(folder) if (job / "summary.json").is_file()]
+    if not jobs:
+        raise ValueError(f"{folder}: no finished job (a numbered folder with summary.json)")
+    return jobs
 
 
 def common_overrides(jobs: list[Path]) -> set[str]:
     """The overrides every job shares (e.g. ``algo=naf init=random``)."""
-    sets = [overrides_of(job) for job in jobs]
-    return set.intersection(*sets) if sets else set()
+    return set.intersection(*(overrides_of(job) for job in jobs))
 
 
 def load_settings(folder: str | Path) -> list[Setting]:
-    """Every finished job of ``folder`` (and of the multirun folders inside it), grouped by
-    setting (less the overrides all jobs share), best first."""
-    groups: dict[str, Setting] = {}
+    """Every finished job of ``folder``, grouped by setting, best first."""
     jobs = finished_jobs(folder)
-    common = common_overrides(jobs)
+    return group_settings(jobs, common_overrides(jobs))
+
+
+def group_settings(jobs: list[Path], common: set[str]) -> list[Setting]:
+    """``jobs`` grouped by setting (their overrides less ``common``), best first."""
+    groups: dict[str, Setting] = {}
     for job in jobs:
         s = load_summary(job / "summary.json")
         first = s["first_validation_target"] or {}
@@ -111,8 +118,6 @@ def load_settings(folder: str | Path) -> list[Setting]:
         group.best_success.append(float(best.get("success_rate", math.nan)))
         group.frames.append(float(s["frames"]))
         group.wall.append(float(s["wall_time_s"]))
-    if not groups:
-        raise ValueError(f"{folder}: no finished job (a numbered folder with summary.json)")
     return sorted(groups.values(), key=lambda g: g.order)
 
 
@@ -139,9 +144,11 @@ def markdown_table(settings: list[Setting]) -> str:
 
 
 def build_table(folder: str | Path) -> str:
-    settings = load_settings(folder)
+    jobs = finished_jobs(folder)
+    shared = common_overrides(jobs)
+    settings = group_settings(jobs, shared)
     target = settings[0].target
-    common = " ".join(sorted(common_overrides(finished_jobs(folder)))) or "none"
+    common = " ".join(sorted(shared)) or "none"
     note = (f"Every job's overrides: {common}; a setting adds its own. "
             f"Validation only (eval.validation_starts, seed eval.validation_seed); the test "
             f"starts are not read. 'Reached': seeds whose periodic validation reached "
