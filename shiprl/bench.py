@@ -285,7 +285,7 @@ def _learning_setup(algo: str, overrides: tuple[str, ...] = (), all_keys: bool =
     from torchrl.objectives import SoftUpdate
 
     from shiprl.configs import compose_config
-    from shiprl.trainer import make_env, make_learner
+    from shiprl.trainer import make_env, make_learner, replay_transitions
     from shiprl.validation import reward_params, ship_params
 
     cfg = compose_config([f"algo={algo}", "env.num_ships=256", *overrides])
@@ -294,10 +294,8 @@ def _learning_setup(algo: str, overrides: tuple[str, ...] = (), all_keys: bool =
     env = make_env(cfg, params, reward_params(cfg))
     learner = make_learner(cfg, params)
     buffer = instantiate(cfg.replay_buffer)
-    data = env.rollout(200, break_when_any_done=False)
-    if not all_keys:
-        data = data.select(*learner.loss.in_keys, strict=False)
-    buffer.extend(data.reshape(-1))
+    buffer.extend(replay_transitions(env.rollout(200, break_when_any_done=False),
+                                     None if all_keys else learner.loss.in_keys))
     optimizer = instantiate(cfg.optimizer)(learner.param_groups())
     return learner, buffer, optimizer, SoftUpdate(learner.loss, tau=cfg.algo.tau), cfg
 

@@ -101,6 +101,13 @@ def make_replay_buffer(cfg: DictConfig, device: torch.device | str = "cpu"):
     return instantiate(OmegaConf.merge(cfg.replay_buffer, {"storage": {"device": str(device)}}))
 
 
+def replay_transitions(batch, keys=None):
+    """A collected batch as the replay buffer stores it: flat transitions (ships x time),
+    only the entries of ``keys`` (None: all of them)."""
+    stored = batch if keys is None else batch.select(*keys, strict=False)
+    return stored.reshape(-1)
+
+
 class FlatReplayBufferTrainer(ReplayBufferTrainer):
     """Stores each collected batch as individual transitions (ships x time flattened),
     leaving the batch itself untouched for the other hooks.
@@ -114,8 +121,7 @@ class FlatReplayBufferTrainer(ReplayBufferTrainer):
         self.keys = None if keys is None else list(keys)
 
     def extend(self, batch):
-        stored = batch if self.keys is None else batch.select(*self.keys, strict=False)
-        self.replay_buffer.extend(stored.reshape(-1))
+        self.replay_buffer.extend(replay_transitions(batch, self.keys))
         return batch
 
     def register(self, trainer: Trainer, name: str = "replay_buffer") -> None:
@@ -312,7 +318,7 @@ def prepare(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> Train
         checkpoint, damaged = resumable_checkpoint(cfg, run_dir)
         for line in damaged:
             log.warning("skipping %s; resuming from %s", line, checkpoint.name)
-        graph.trainer.load_from_file(checkpoint, map_location=run_device(cfg))
+        graph.trainer.load_from_file(checkpoint, map_location=graph.learner.device)
         done = graph.trainer.collected_frames
         log.info("resumed from %s at %d frames", checkpoint, done)
     return graph
@@ -391,7 +397,7 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
         "optim_steps": trainer._optim_count,
         "wall_time_s": graph.clock.elapsed(),
         "threads": cfg.threads,
-        "device": str(run_device(cfg)),
+        "device": str(graph.learner.device),
     }
     (run_dir / "summary.json").write_text(json.dumps(_no_nan(summary), indent=2) + "\n")
     OmegaConf.save(cfg, run_dir / "config.yaml")
