@@ -65,6 +65,15 @@ def test_the_graph_lives_on_the_configured_device(tmp_path):
     assert storage.device == torch.device("cpu")
 
 
+def test_a_resume_may_name_the_device(tmp_path):
+    run_dir = train(tmp_path, "run")
+    result = shiprl(str(run_dir), "collector.total_frames=640", "device=cpu", cwd=tmp_path,
+                    module="shiprl.resume")
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["frames"] == 640 and summary["device"] == "cpu"
+
+
 # ----------------------------------------------------------------------------- action check
 def test_the_environment_checks_actions_per_step_unless_told_not_to():
     bad = torch.tensor([[0.0], [float("nan")]])
