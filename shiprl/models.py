@@ -173,17 +173,23 @@ class NAFNetwork(nn.Module):
         self.max_rate = params.max_rate
         self.log_diag_clamp = log_diag_clamp
 
-    def heads(self, state: torch.Tensor):
-        """(V [..., 1], mu [..., 1] normalised, L [..., 1, 1])."""
+    def raw_heads(self, state: torch.Tensor):
+        """(V [..., 1], mu's pre-activation [..., 1] (mu = tanh of it), L [..., 1, 1])."""
         h = self.body(self.features(state))
         log_diag = self.log_diag_head(h).clamp(-self.log_diag_clamp, self.log_diag_clamp)
-        return self.value_head(h), torch.tanh(self.mu_head(h)), torch.exp(log_diag).unsqueeze(-1)
+        return self.value_head(h), self.mu_head(h), torch.exp(log_diag).unsqueeze(-1)
+
+    def heads(self, state: torch.Tensor):
+        """(V [..., 1], mu [..., 1] normalised, L [..., 1, 1])."""
+        value, mu_preact, lower = self.raw_heads(state)
+        return value, torch.tanh(mu_preact), lower
 
     def forward(self, state: torch.Tensor, action: torch.Tensor):
-        """(Q, V, mu in rad/s, L) for state-action pairs."""
-        value, mu, lower = self.heads(state)
+        """(Q, V, mu in rad/s, L, mu's pre-activation) for state-action pairs."""
+        value, mu_preact, lower = self.raw_heads(state)
+        mu = torch.tanh(mu_preact)
         q = value - 0.5 * advantage_quadratic(action / self.max_rate - mu, lower)
-        return q, value, mu * self.max_rate, lower
+        return q, value, mu * self.max_rate, lower, mu_preact
 
 
 def advantage_quadratic(diff: torch.Tensor, lower: torch.Tensor) -> torch.Tensor:
@@ -204,15 +210,16 @@ class NAFStateValue(nn.Module):
 
 
 class NAFQValue(nn.Module):
-    """Q(s, a), V(s) and mu(s) of a NAF network (shares its parameters)."""
+    """Q(s, a), V(s), mu(s) and mu's pre-activation of a NAF network (shares its
+    parameters); the loss bounds the pre-activation (``NAFLoss(mu_bound=...)``)."""
 
     def __init__(self, net: NAFNetwork):
         super().__init__()
         self.net = net
 
     def forward(self, state: torch.Tensor, action: torch.Tensor):
-        q, value, mu, _ = self.net(state, action)
-        return q, value, mu
+        q, value, mu, _, mu_preact = self.net(state, action)
+        return q, value, mu, mu_preact
 
 
 class NAFPolicy(nn.Module):

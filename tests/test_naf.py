@@ -20,12 +20,12 @@ PARAMS = ShipParams()
 GAMMA = 0.99
 
 
-def make_loss(seed: int = 0) -> tuple[NAFNetwork, NAFLoss]:
+def make_loss(seed: int = 0, **kwargs) -> tuple[NAFNetwork, NAFLoss]:
     torch.manual_seed(seed)
     net = NAFNetwork(PARAMS, final_init=0.3)  # larger heads than the paper's, to be visible
     q = TensorDictModule(NAFQValue(net), in_keys=["observation", "action"],
-                         out_keys=["state_action_value", "state_value", "loc"])
-    loss = NAFLoss(q)
+                         out_keys=["state_action_value", "state_value", "loc", "loc_preact"])
+    loss = NAFLoss(q, **kwargs)
     loss.make_value_estimator(gamma=GAMMA)
     return net, loss
 
@@ -68,7 +68,7 @@ def test_q_is_maximised_at_mu_and_equals_v_there():
     net, _ = make_loss()
     states = random_states(128)
     value, mu, _ = net.heads(states)
-    q_at_mu, v, _, _ = net(states, mu * PARAMS.max_rate)
+    q_at_mu, v, _, _, _ = net(states, mu * PARAMS.max_rate)
     torch.testing.assert_close(q_at_mu, value)
     for scale in (0.1, 0.5, 1.0):
         other = (mu + scale * (torch.rand_like(mu) * 2 - 1)).clamp(-1, 1) * PARAMS.max_rate
@@ -115,6 +115,49 @@ def test_hand_computed_case_matches():
     expected = ((q - target) ** 2).mean()
     assert float(out["loss_value"]) == pytest.approx(float(expected), rel=1e-6, abs=1e-6)
     assert float(out["target_value"]) == pytest.approx(target, rel=1e-6)
+
+
+def test_mu_bound_penalises_the_pre_activation_beyond_the_bound_only():
+    net, loss = make_loss(mu_bound=3.0, mu_bound_coef=2.0)
+    with torch.no_grad():
+        net.mu_head.weight.zero_()
+        net.mu_head.bias.fill_(4.5)  # every state: pre-activation 4.5, 1.5 beyond the bound
+    out = loss(batch(8))
+    assert float(out["loss_mu_bound"]) == pytest.approx(2.0 * 1.5 ** 2, rel=1e-6)
+    with torch.no_grad():
+        net.mu_head.bias.fill_(-2.9)  # inside the bound: no penalty
+    assert float(loss(batch(8))["loss_mu_bound"]) == 0.0
+    assert "loss_mu_bound" not in make_loss()[1](batch(8)).keys()  # off by default
+
+
+@pytest.mark.parametrize("mu_bound", [None, 3.0])
+def test_a_saturated_mu_recovers_only_with_the_bound(mu_bound):
+    """mu stuck at +1 (pre-activation 10) while every replayed action is -1: without the
+    bound tanh's gradient (about 8e-9) leaves it there; with it, the pre-activation comes
+    back to where tanh has a gradient again."""
+    net, loss = make_loss(mu_bound=mu_bound)
+    with torch.no_grad():
+        net.mu_head.weight.zero_()
+        net.mu_head.bias.fill_(10.0)
+    optimizer = torch.optim.Adam(loss.q_network_params.values(True, True), lr=1e-2)
+    data = batch(64, reward=0.0)
+    data["action"] = torch.full((64, 1), -PARAMS.max_rate)
+    for _ in range(300):
+        out = loss(data)
+        sum(v for k, v in out.items() if k.startswith("loss")).backward()
+        optimizer.step()
+        optimizer.zero_grad()
+    preact = net.raw_heads(data["observation"])[1]
+    if mu_bound is None:
+        assert float(preact.min()) > 9.9
+    else:
+        assert float(preact.max()) < 3.5
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0])
+def test_mu_bound_must_be_positive(bad):
+    with pytest.raises(ValueError, match="mu_bound"):
+        make_loss(mu_bound=bad)
 
 
 def test_soft_update_moves_targets_by_tau():

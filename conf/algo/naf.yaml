@@ -11,3 +11,5 @@ hidden: [200, 200]           # hidden layers (ReLU) shared by the V, mu and L he
 lr: 1.0e-3                   # learning rate (Adam)
 final_init: 3.0e-4           # uniform init bound of the heads' last layers
 log_diag_clamp: 5.0          # |log diag(L)| is clamped to this, so P stays in [e^-10, e^10]
+mu_bound: null               # |pre-tanh mu| beyond this (e.g. 3) is penalised, so tanh cannot saturate for good (null = off; shiprl/objectives/naf.py)
+mu_bound_coef: 1.0           # weight of that penalty, mean squared excess

@@ -24,9 +24,10 @@ class NAF(Algorithm):
         return greedy, TensorDictModule(greedy, in_keys=["observation"], out_keys=["action"])
 
     def _make_loss(self):
-        q_net = TensorDictModule(NAFQValue(self.net), in_keys=["observation", "action"],
-                                 out_keys=["state_action_value", "state_value", "loc"])
-        return NAFLoss(q_net)
+        q_net = TensorDictModule(
+            NAFQValue(self.net), in_keys=["observation", "action"],
+            out_keys=["state_action_value", "state_value", "loc", "loc_preact"])
+        return NAFLoss(q_net, mu_bound=self.cfg.mu_bound, mu_bound_coef=self.cfg.mu_bound_coef)
 
     def param_groups(self):
         return [{"params": list(self.loss.q_network_params.values(True, True)),
@@ -36,3 +37,6 @@ class NAF(Algorithm):
     def check_config(cls, algo, check):
         value = algo.log_diag_clamp
         check(value > 0, "algo.log_diag_clamp", value, "a finite number > 0")
+        bound = algo.mu_bound
+        check(bound is None or bound > 0, "algo.mu_bound", bound, "a number > 0 or null (off)")
+        check(algo.mu_bound_coef >= 0, "algo.mu_bound_coef", algo.mu_bound_coef, "a number >= 0")

@@ -8,8 +8,16 @@ truncated ones do.
 
 The Q network is a :class:`tensordict.nn.TensorDictModule` around
 :class:`shiprl.models.NAFQValue`, reading ``observation`` and ``action`` and writing
-``state_action_value``, ``state_value`` and ``loc`` (mu). The loss builds the V(s) module for
-the target itself, from the same parameters.
+``state_action_value``, ``state_value``, ``loc`` (mu) and ``loc_preact`` (mu before its tanh).
+The loss builds the V(s) module for the target itself, from the same parameters.
+
+Why ``mu_bound``: mu is ``tanh`` of a linear head, and where the best action is at the rate
+bound (much of this task is bang-bang), the head's pre-activation can grow until tanh
+saturates. Its gradient then vanishes (1 - tanh^2 is about 1e-7 at 8), and mu is stuck at
+the bound for good: a greedy policy that turns one way everywhere (seen in NAF runs on the
+gate and current tasks). ``mu_bound`` adds ``mu_bound_coef * mean(relu(|pre| - mu_bound)^2)``
+as ``loss_mu_bound``, which keeps the pre-activation where tanh still has a gradient
+(tanh(3) = 0.995) without changing Q.
 """
 
 from __future__ import annotations
@@ -33,6 +41,9 @@ class NAFLoss(LossModule):
         loss_function: "l2" (default), "l1" or "smooth_l1".
         delay_value: keep target parameters (updated by ``SoftUpdate``); default True.
         reduction: "mean" (default), "sum" or "none".
+        mu_bound: bound on |mu's pre-activation| beyond which ``loss_mu_bound`` penalises it
+            (None: no such term).
+        mu_bound_coef: weight of that squared excess.
     """
 
     @dataclass
@@ -43,6 +54,7 @@ class NAFLoss(LossModule):
             action: the action taken (input).
             state_action_value: where Q(s, a) is written.
             state_value: where V(s) is written (also the estimator's value key).
+            loc_preact: where the network writes mu's pre-activation (for ``mu_bound``).
             priority: where the squared TD error is written for prioritised replay.
             reward, done, terminated: read under ``"next"``.
         """
@@ -50,6 +62,7 @@ class NAFLoss(LossModule):
         action: NestedKey = "action"
         state_action_value: NestedKey = "state_action_value"
         state_value: NestedKey = "state_value"
+        loc_preact: NestedKey = "loc_preact"
         priority: NestedKey = "td_error"
         reward: NestedKey = "reward"
         done: NestedKey = "done"
@@ -71,8 +84,14 @@ class NAFLoss(LossModule):
         loss_function: str = "l2",
         delay_value: bool = True,
         reduction: str = "mean",
+        mu_bound: float | None = None,
+        mu_bound_coef: float = 1.0,
     ):
         super().__init__()
+        if mu_bound is not None and not mu_bound > 0:
+            raise ValueError(f"mu_bound={mu_bound!r}: expected a number > 0 or None")
+        self.mu_bound = mu_bound
+        self.mu_bound_coef = mu_bound_coef
         self.loss_function = loss_function
         self.reduction = reduction
         self.delay_value = delay_value
@@ -143,7 +162,12 @@ class NAFLoss(LossModule):
             loss = loss.sum()
         td_error = (pred - target).detach().pow(2)
         tensordict.set(self.tensor_keys.priority, td_error, inplace=True)
+        extra = {}
+        if self.mu_bound is not None:
+            excess = (td.get(self.tensor_keys.loc_preact).abs() - self.mu_bound).clamp_min(0)
+            extra["loss_mu_bound"] = self.mu_bound_coef * excess.pow(2).mean()
         return TensorDict(
+            **extra,
             loss_value=loss,
             pred_value=pred.detach().mean(),
             target_value=target.mean(),
