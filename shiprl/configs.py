@@ -118,6 +118,8 @@ class DDPGConfig(AlgoConfig):
     actor_final_init: float = 3e-3
     critic_final_init: float = 3e-4
     fused_loss: bool = True
+    actor_bound: float | None = None
+    actor_bound_coef: float = 1.0
 
 
 @dataclass

@@ -98,8 +98,12 @@ class DDPGActor(nn.Module):
         self.head = _small_uniform(nn.Linear(hidden[-1], 1), final_init)
         self.max_rate = params.max_rate
 
+    def preactivation(self, state: torch.Tensor) -> torch.Tensor:
+        """What the tanh of the output takes, [..., 1] (``algo.actor_bound`` bounds it)."""
+        return self.head(self.body(self.features(state)))
+
     def forward(self, state: torch.Tensor) -> torch.Tensor:
-        return self.max_rate * torch.tanh(self.head(self.body(self.features(state))))
+        return self.max_rate * torch.tanh(self.preactivation(state))
 
 
 class GaussianActor(nn.Module):
@@ -131,8 +135,12 @@ class GaussianActorMean(nn.Module):
         super().__init__()
         self.actor = actor
 
+    def preactivation(self, state: torch.Tensor) -> torch.Tensor:
+        """The Gaussian's location, which the tanh of the greedy action takes, [..., 1]."""
+        return self.actor(state)[0]
+
     def forward(self, state: torch.Tensor) -> torch.Tensor:
-        return self.actor.max_rate * torch.tanh(self.actor(state)[0])
+        return self.actor.max_rate * torch.tanh(self.preactivation(state))
 
 
 class DDPGCritic(nn.Module):

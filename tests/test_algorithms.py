@@ -145,3 +145,53 @@ def test_sac_learns_its_temperature_and_exports_the_tanh_of_its_mean():
     loc = algo.greedy.actor(states)[0]
     torch.testing.assert_close(algo.greedy(states), PARAMS.max_rate * torch.tanh(loc))
     assert float(algo.loss.target_entropy) == -1.0  # "auto": minus the action dimension
+
+
+def _saturate(algo: Algorithm, bias: float) -> None:
+    """Zero the actor's last layer but its bias: every state's pre-tanh output is ``bias``."""
+    head = algo.greedy.head if hasattr(algo.greedy, "head") else algo.greedy.actor.head
+    with torch.no_grad():
+        head.weight.zero_()
+        head.bias.fill_(bias)
+
+
+@pytest.mark.parametrize("name", ["ddpg", "td3", "sac"])
+def test_actor_bound_penalises_the_pre_tanh_output_beyond_the_bound_only(name):
+    algo = learner(name, actor_bound=3.0, actor_bound_coef=0.5)
+    _saturate(algo, 5.0)  # 2 beyond the bound (SAC: the location; its scale head too)
+    losses = algo.compute_losses(batch(16))
+    assert float(losses["loss_actor_bound"]) == pytest.approx(0.5 * 2.0 ** 2, rel=1e-5)
+    losses["loss_actor_bound"].backward()  # reaches the parameters the optimiser steps
+    head_bias = [p for k, p in algo.loss.actor_network_params.items(True, True)
+                 if k[-2:] == ("head", "bias")][0]
+    assert float(head_bias.grad.abs().sum()) > 0
+    _saturate(algo, -2.5)
+    assert float(algo.compute_losses(batch(16))["loss_actor_bound"]) == 0.0
+    assert "loss_actor_bound" not in learner(name).compute_losses(batch(16)).keys()
+
+
+def test_td3_applies_the_actor_bound_on_its_actor_steps_only():
+    algo = learner("td3", actor_bound=3.0)
+    assert algo.applied_losses(1) == ("loss_qvalue",)  # a critic-only step leaves it out
+    assert algo.applied_losses(2) is None  # every term, the bound included
+
+
+@pytest.mark.parametrize("actor_bound", [None, 3.0])
+def test_a_saturated_ddpg_actor_comes_back_only_with_the_bound(actor_bound):
+    """The actor's output pinned at +max_rate (pre-tanh 10): DDPG's actor gradient through
+    the tanh is about 8e-9 of the critic's and leaves it there; the bound brings the
+    pre-activation back to where tanh has a gradient."""
+    algo = learner("ddpg", actor_bound=actor_bound, actor_lr=1e-2)
+    _saturate(algo, 10.0)
+    optimizer = torch.optim.Adam(algo.param_groups())
+    data = batch(64)
+    for _ in range(200):
+        losses = algo.compute_losses(data)
+        sum(v for k, v in losses.items() if k.startswith("loss")).backward()
+        optimizer.step()
+        optimizer.zero_grad()
+    preact = algo.greedy.preactivation(data["observation"])
+    if actor_bound is None:
+        assert float(preact.min()) > 9.9
+    else:
+        assert float(preact.max()) < 3.5

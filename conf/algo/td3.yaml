@@ -20,3 +20,5 @@ policy_noise: 0.2            # std of the target policy smoothing noise, on a / 
 noise_clip: 0.5              # the smoothing noise is clipped to +-noise_clip, on a / max_rate
 loss_function: l2            # critic regression loss: l2 (the paper's) | l1 | smooth_l1
 fused_loss: true             # one shared critic pass (shiprl.algorithms.fused); false: TorchRL's loss as it is
+actor_bound: null            # |the actor's pre-tanh output| beyond this (e.g. 3) is penalised, so tanh cannot saturate for good (null = off)
+actor_bound_coef: 1.0        # weight of that penalty, mean squared excess

@@ -45,7 +45,14 @@ class DDPG(Algorithm):
     def compute_losses(self, batch):
         """The loss module's losses; by default (``algo.fused_loss``, true when absent)
         computed by :mod:`shiprl.algorithms.fused` (DDPG's and TD3's), which shares the
-        critic's work between the losses (same values and gradients). SAC uses its loss."""
+        critic's work between the losses (same values and gradients). SAC uses its loss.
+
+        With ``algo.actor_bound``, ``loss_actor_bound`` is added: the mean squared excess of
+        |the actor's pre-tanh output| over the bound, times ``algo.actor_bound_coef``. A
+        tanh driven far into saturation has no gradient left (1 - tanh^2), so an actor
+        whose output sits at the rate bound stops learning there; the term keeps the
+        pre-activation where the gradient lives (tanh(3) = 0.995). It is an actor term: TD3
+        applies it on its delayed actor steps only."""
         fused = self.__dict__.get("_fused", _UNSET)
         if fused is _UNSET:
             fused = None
@@ -53,7 +60,20 @@ class DDPG(Algorithm):
                 fused = self.fuse(self.loss, getattr(self, "actor_net", None),
                                   getattr(self, "critic_net", None), self.cfg.gamma)
             self._fused = fused
-        return self.loss(batch) if fused is None else fused(batch)
+        losses = self.loss(batch) if fused is None else fused(batch)
+        bound = self.cfg.get("actor_bound")
+        if bound is not None:
+            preact = self.greedy.preactivation(batch.get("observation"))
+            excess = (preact.abs() - bound).clamp_min(0)
+            losses.set("loss_actor_bound", self.cfg.actor_bound_coef * excess.pow(2).mean())
+        return losses
+
+    @classmethod
+    def check_config(cls, algo, check):
+        bound = algo.get("actor_bound")
+        check(bound is None or bound > 0, "algo.actor_bound", bound, "a number > 0 or null (off)")
+        check(algo.get("actor_bound_coef", 1.0) >= 0, "algo.actor_bound_coef",
+              algo.get("actor_bound_coef"), "a number >= 0")
 
     def param_groups(self):
         return [

@@ -57,6 +57,7 @@ class SAC(DDPG):
 
     @classmethod
     def check_config(cls, algo, check):
+        super().check_config(algo, check)
         check(algo.alpha_init > 0, "algo.alpha_init", algo.alpha_init, "a number > 0")
         check(algo.loss_function in LOSS_FUNCTIONS, "algo.loss_function", algo.loss_function,
               f"one of {LOSS_FUNCTIONS}")

@@ -43,6 +43,7 @@ class TD3(DDPG):
 
     @classmethod
     def check_config(cls, algo, check):
+        super().check_config(algo, check)
         check(algo.policy_delay >= 1, "algo.policy_delay", algo.policy_delay, "an integer >= 1")
         for key in ("policy_noise", "noise_clip"):
             check(algo[key] >= 0, f"algo.{key}", algo[key], "a number >= 0")
