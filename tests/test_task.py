@@ -424,3 +424,22 @@ def test_a_course_of_ones_own_from_a_yaml_file_trains_through_the_cli(tmp_path):
                                                     [100, 500, 200, 500]]))))
     assert summary["task"]["observation_layout"] == layout
     assert list(torch.jit.load(str(run_dir / "policy.pt")).observation_layout) == layout
+
+
+@pytest.mark.parametrize(
+    ("overrides", "mu_bound"),
+    [([], None), (["task=current"], 3.0), (["task=slalom"], None),
+     (["task=current", "algo.mu_bound=5"], 5.0)],
+)
+def test_naf_under_a_current_bounds_mu_by_default_and_only_there(overrides, mu_bound):
+    from shiprl.configs import compose_config
+
+    assert compose_config(overrides).algo.mu_bound == mu_bound
+
+
+def test_the_learner_task_settings_leave_the_other_learners_alone():
+    from shiprl.configs import compose_config
+
+    for algo in ("ddpg", "td3", "sac"):
+        cfg = compose_config(["task=current", f"algo={algo}"])
+        assert "mu_bound" not in cfg.algo and cfg.algo.actor_bound is None
