@@ -269,13 +269,27 @@ def compile_policy(policy, compile_cfg=None):
 
 
 # --------------------------------------------------------------------------- the environment
+def compile_column_major(step: Callable, **compile_kwargs) -> Callable:
+    """``torch.compile(step)`` for a ``step(state [N, k], ...)`` of the ships, fed the state
+    column by column in memory (``state.t().contiguous().t()``; no copy when it already is).
+    torch.compile's CPU code is vectorised over contiguous columns only: on interleaved
+    (x, y, theta, theta_dot) rows it stays scalar, about 3x slower at a million ships. One
+    layout also keeps it to one graph."""
+    compiled = torch.compile(step, **compile_kwargs)
+
+    def run(state: torch.Tensor, *args, **kwargs):
+        return compiled(state.t().contiguous().t(), *args, **kwargs)
+
+    return run
+
+
 def compiled_transition(mode: str | None = None, dynamic: bool | None = None):
     """:func:`shiprl.envs.dynamics.transition` compiled by ``torch.compile``: the Euler step,
-    the gate and wall tests and the reward fused into a few loops over the ships (the
-    non-finite action check stays a host check, so it runs as two graphs)."""
+    the gate and wall tests and the reward fused into a few vectorised loops over the ships
+    (the non-finite action check stays a host check, so it runs as two graphs)."""
     from shiprl.envs import dynamics
 
-    return torch.compile(dynamics.transition, mode=mode, dynamic=dynamic)
+    return compile_column_major(dynamics.transition, mode=mode, dynamic=dynamic)
 
 
 @contextmanager

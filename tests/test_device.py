@@ -119,8 +119,11 @@ def test_training_stops_at_the_first_batch_with_a_nan_action_before_it_is_stored
 
 # ----------------------------------------------------------------------------- env.compile
 @pytest.mark.slow
-def test_the_compiled_environment_steps_as_the_eager_one():
-    params = ShipParams()
+@pytest.mark.parametrize("current", [0.0, 2.0])  # with a current the state is a slice of rows
+def test_the_compiled_environment_steps_as_the_eager_one(current):
+    from shiprl.envs.dynamics import CurrentParams
+
+    params = ShipParams(current=CurrentParams(max_speed=current))
     eager = ShipSteeringEnv(num_ships=256, init="random", params=params, seed=3)
     fused = ShipSteeringEnv(num_ships=256, init="random", params=params, seed=3, compile=True,
                             check_actions=False)

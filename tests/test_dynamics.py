@@ -369,3 +369,16 @@ def test_valid_params_and_gate_centre():
     assert params.to_dict()["max_steps"] == 10
     assert P.gate_centre == (900.0, 900.0)
     assert P.max_rate == pytest.approx(math.radians(15))
+
+
+def test_the_next_state_is_stored_column_by_column():
+    """Each of x, y, theta, theta_dot is contiguous (what a compiled step vectorises over);
+    the values are those of the step whatever the input's layout."""
+    g = torch.Generator().manual_seed(0)
+    rows = torch.rand(64, 4, generator=g) * torch.tensor([1000.0, 1000.0, 6.0, 0.4])
+    action = torch.rand(64, 1, generator=g) * 0.5 - 0.25
+    out = transition(rows, action, ShipParams()).next_state
+    assert out.shape == (64, 4) and out[:, 0].is_contiguous()
+    columns = rows.t().contiguous().t()
+    torch.testing.assert_close(transition(columns, action, ShipParams()).next_state, out,
+                               rtol=0, atol=0)

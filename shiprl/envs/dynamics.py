@@ -267,6 +267,10 @@ def euler_step(state: torch.Tensor, rate: torch.Tensor, params: ShipParams,
     else:
         dx = params.dt * (params.speed * torch.sin(theta) + current[..., 0])
         dy = params.dt * (params.speed * torch.cos(theta) + current[..., 1])
+    # Built column by column ([4, ...] then moved last): the same values as stacking on the
+    # last dim, but each column is contiguous, so a compiled step (env.compile) reads and
+    # writes whole vectors; interleaved (x, y, theta, theta_dot) rows keep torch.compile's
+    # CPU code scalar, about 3x slower at a million ships (README, Speed).
     return torch.stack(
         (
             x + dx,
@@ -274,8 +278,8 @@ def euler_step(state: torch.Tensor, rate: torch.Tensor, params: ShipParams,
             wrap_angle(theta + params.dt * theta_dot),
             theta_dot + params.dt * (rate - theta_dot) / params.time_constant,
         ),
-        dim=-1,
-    )
+        dim=0,
+    ).movedim(0, -1)
 
 
 def ground_velocity(theta: torch.Tensor, current: torch.Tensor, params: ShipParams):

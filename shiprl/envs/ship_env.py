@@ -164,7 +164,12 @@ class ShipSteeringEnv(EnvBase):
         self.init = init
         self.dtype = dtype
         self.check_actions = check_actions
-        self._course_step = torch.compile(course_step, dynamic=False) if compile else course_step
+        if compile:
+            from shiprl.compile import compile_column_major
+
+            self._course_step = compile_column_major(course_step, dynamic=False)
+        else:
+            self._course_step = course_step
         self._generator = torch.Generator(device=self.device)
         self._make_specs()
         self.set_seed(0 if seed is None else seed)
