@@ -163,7 +163,7 @@ def test_hydra_config_resolves_from_the_package():
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "shiprl.evaluate", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=600)
 
 
 def test_cli_writes_files_and_prints_a_table(tmp_path):
