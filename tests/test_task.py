@@ -428,10 +428,10 @@ def test_a_course_of_ones_own_from_a_yaml_file_trains_through_the_cli(tmp_path):
 
 @pytest.mark.parametrize(
     ("overrides", "mu_bound"),
-    [([], None), (["task=current"], 3.0), (["task=slalom"], None),
+    [([], None), (["task=current"], 3.0), (["task=slalom"], 3.0), (["task=random_course"], None),
      (["task=current", "algo.mu_bound=5"], 5.0)],
 )
-def test_naf_under_a_current_bounds_mu_by_default_and_only_there(overrides, mu_bound):
+def test_naf_bounds_mu_by_default_on_the_current_and_slalom_only(overrides, mu_bound):
     from shiprl.configs import compose_config
 
     assert compose_config(overrides).algo.mu_bound == mu_bound
@@ -440,6 +440,7 @@ def test_naf_under_a_current_bounds_mu_by_default_and_only_there(overrides, mu_b
 def test_the_learner_task_settings_leave_the_other_learners_alone():
     from shiprl.configs import compose_config
 
-    for algo in ("ddpg", "td3", "sac"):
-        cfg = compose_config(["task=current", f"algo={algo}"])
-        assert "mu_bound" not in cfg.algo and cfg.algo.actor_bound is None
+    for task in ("current", "slalom"):
+        for algo in ("ddpg", "td3", "sac"):
+            cfg = compose_config([f"task={task}", f"algo={algo}"])
+            assert "mu_bound" not in cfg.algo and cfg.algo.actor_bound is None
