@@ -9,6 +9,7 @@ from torchrl.objectives import DDPGLoss
 from shiprl.algorithms.base import Algorithm
 from shiprl.algorithms.fused import fused_ddpg_losses
 from shiprl.models import DDPGActor, DDPGCritic
+from shiprl.objectives.saturation import saturation_penalty
 
 _UNSET = object()
 
@@ -64,8 +65,8 @@ class DDPG(Algorithm):
         bound = self.cfg.get("actor_bound")
         if bound is not None:
             preact = self.greedy.preactivation(batch.get("observation"))
-            excess = (preact.abs() - bound).clamp_min(0)
-            losses.set("loss_actor_bound", self.cfg.actor_bound_coef * excess.pow(2).mean())
+            losses.set("loss_actor_bound",
+                       saturation_penalty(preact, bound, self.cfg.actor_bound_coef))
         return losses
 
     @classmethod

@@ -31,6 +31,7 @@ from torchrl.objectives import LossModule
 from torchrl.objectives.utils import ValueEstimators, distance_loss
 
 from shiprl.models import NAFStateValue
+from shiprl.objectives.saturation import saturation_penalty
 
 
 class NAFLoss(LossModule):
@@ -164,8 +165,8 @@ class NAFLoss(LossModule):
         tensordict.set(self.tensor_keys.priority, td_error, inplace=True)
         extra = {}
         if self.mu_bound is not None:
-            excess = (td.get(self.tensor_keys.loc_preact).abs() - self.mu_bound).clamp_min(0)
-            extra["loss_mu_bound"] = self.mu_bound_coef * excess.pow(2).mean()
+            extra["loss_mu_bound"] = saturation_penalty(
+                td.get(self.tensor_keys.loc_preact), self.mu_bound, self.mu_bound_coef)
         return TensorDict(
             **extra,
             loss_value=loss,
