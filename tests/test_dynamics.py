@@ -17,6 +17,7 @@ from shiprl.envs.dynamics import (
     gate_bearing_error,
     outside_field,
     paper_reward,
+    track_reward,
     transition,
     wrap_angle,
 )
@@ -305,6 +306,39 @@ def test_step_reward_time_terms():
     np.testing.assert_allclose(r.numpy(), [-1.0, 3.0, -51.0])
     r0 = step_reward(res, RewardParams(kind="time", success_bonus=0.0))
     np.testing.assert_allclose(r0.numpy(), [-1.0, 0.0, -1.0])
+
+
+def test_track_reward_takes_the_ground_track():
+    # At (500, 500) the gate centre (900, 900) bears 45 degrees. Heading north (theta = 0)
+    # with the current (3, 0) m/s, the ground velocity is (3, 3): its track bears 45 degrees
+    # too, so the track reward is 1 while the paper's (heading 45 degrees off) is exp(-1/16).
+    state = torch.tensor([[500.0, 500.0, 0.0, 0.0]], dtype=torch.float64)
+    current = torch.tensor([[3.0, 0.0]], dtype=torch.float64)
+    assert float(track_reward(state, current, P)[0]) == pytest.approx(1.0)
+    assert float(paper_reward(state, P)[0]) == pytest.approx(math.exp(-1 / 16))
+    # With the current (1, 0) the ground velocity is (1, 3): the track bears atan2(1, 3).
+    track = float(track_reward(state, torch.tensor([[1.0, 0.0]], dtype=torch.float64), P)[0])
+    assert track == pytest.approx(math.exp(-((math.pi / 4 - math.atan2(1.0, 3.0)) / math.pi) ** 2))
+    # Towards a course's target gate (given per ship): centre (500, 900) straight north.
+    gate = torch.tensor([[450.0, 900.0, 550.0, 900.0]], dtype=torch.float64)
+    angle = -math.atan2(3.0, 3.0)
+    assert float(track_reward(state, current, P, gate)[0]) == pytest.approx(
+        math.exp(-(angle / math.pi) ** 2))
+
+
+def test_step_reward_track_kind():
+    state = torch.tensor([[500.0, 500.0, 0.0, 0.0]])
+    action = torch.zeros(1, 1)
+    current = torch.tensor([[3.0, 0.0]])
+    with_current = transition(state, action, P, current)
+    track = step_reward(with_current, RewardParams(kind="track"))
+    expected = track_reward(with_current.next_state, current, P)
+    torch.testing.assert_close(track, expected)
+    assert float(track[0]) > float(step_reward(with_current, RewardParams(kind="paper"))[0])
+    # Without a current the ground track is the heading: the paper's reward exactly.
+    plain = transition(state, action, P)
+    torch.testing.assert_close(step_reward(plain, RewardParams(kind="track")),
+                               step_reward(plain, RewardParams(kind="paper")), rtol=0, atol=0)
 
 
 def test_default_reward_is_paper_with_bonus_100():

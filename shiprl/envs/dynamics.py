@@ -43,6 +43,7 @@ __all__ = [
     "ground_velocity",
     "gate_bearing_error",
     "paper_reward",
+    "track_reward",
     "transition",
 ]
 
@@ -231,6 +232,7 @@ class StepResult(NamedTuple):
     out_of_bounds: torch.Tensor  # [...] bool: left the field (and did not pass the gate)
     paper_reward: torch.Tensor  # [...] equation (2) on the state after the step
     ground_velocity: torch.Tensor | None = None  # [..., 2] displacement / D, with a current
+    track_reward: torch.Tensor | None = None  # [...] equation (2) on the ground track, with a current
 
 
 def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
@@ -336,6 +338,23 @@ def gate_bearing_error(state: torch.Tensor, params: ShipParams,
     return wrap_angle(bearing - state[..., 2])
 
 
+def track_reward(state: torch.Tensor, current: torch.Tensor, params: ShipParams,
+                 gate: torch.Tensor | None = None) -> torch.Tensor:
+    """Equation (2) on the ground track: exp(-(angle / pi)^2), where the angle is between the
+    bearing to the gate centre and the velocity over ground at the (post-step) heading,
+    V (sin theta, cos theta) + c. Under a current, pointing the heading at the gate (what
+    the paper's reward pays for) lets the water carry the ship past it; pointing the ground
+    track at it is the course-over-ground pursuit. Without a current it is the paper's."""
+    if gate is None:
+        gx, gy = params.gate_centre
+    else:
+        gx, gy = 0.5 * (gate[..., 0] + gate[..., 2]), 0.5 * (gate[..., 1] + gate[..., 3])
+    bearing = torch.atan2(gx - state[..., 0], gy - state[..., 1])
+    ground = ground_velocity(state[..., 2], current, params)
+    angle = wrap_angle(bearing - torch.atan2(ground[..., 0], ground[..., 1]))
+    return torch.exp(-((angle / math.pi) ** 2))
+
+
 def paper_reward(state: torch.Tensor, params: ShipParams,
                  gate: torch.Tensor | None = None) -> torch.Tensor:
     """Equation (2): exp(-(angle / pi)^2) on the given (post-step) state; in [e^-1, 1]."""
@@ -372,8 +391,9 @@ def transition(
         seg_a, seg_b = gate[..., :2], gate[..., 2:]
     gate_passed = crosses_segment(state[..., :2], next_state[..., :2], seg_a, seg_b)
     out_of_bounds = outside_field(next_state[..., :2], params) & ~gate_passed
-    ground = None
+    ground = track = None
     if current is not None:  # displacement / D, written as the velocity it integrates
         ground = ground_velocity(state[..., 2], current, params)
+        track = track_reward(next_state, current, params, gate)
     return StepResult(next_state, gate_passed, out_of_bounds,
-                      paper_reward(next_state, params, gate), ground)
+                      paper_reward(next_state, params, gate), ground, track)

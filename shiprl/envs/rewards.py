@@ -8,6 +8,11 @@ Two forms of the task are offered:
   agent gains by circling instead of passing the gate ("the reward trap"). The default bonus
   is ``1 / (1 - gamma) = 100`` for gamma 0.99: the discounted value of earning the maximum
   step reward forever, which makes passing the gate the best outcome.
+- ``"track"``: as ``"paper"``, with the angle taken between the gate's bearing and the ship's
+  velocity over ground instead of its heading (:func:`shiprl.envs.dynamics.track_reward`);
+  the same as ``"paper"`` without a current. Under a current the paper's reward pays for
+  heading pursuit, which the current carries past the gate; this one pays for holding a
+  ground track at the gate.
 - ``"time"``: -1 per step, 0 on the step that passes the gate, and minus ``failure_penalty``
   on leaving the field; the return is minus the time to the gate.
 """
@@ -21,12 +26,12 @@ import torch
 
 from shiprl.envs.dynamics import StepResult
 
-REWARD_KINDS = ("paper", "time")
+REWARD_KINDS = ("paper", "track", "time")
 
 
 @dataclass(frozen=True)
 class RewardParams:
-    kind: str = "paper"  # "paper" (equation 2 + terminal terms) or "time" (-1 per step)
+    kind: str = "paper"  # "paper" (equation 2 + terminal terms), "track" or "time" (-1 per step)
     success_bonus: float = 100.0  # added on the step that passes the gate
     failure_penalty: float = 0.0  # subtracted on the step that leaves the field
 
@@ -47,6 +52,8 @@ def step_reward(result: StepResult, params: RewardParams) -> torch.Tensor:
     failed = result.out_of_bounds.to(result.paper_reward.dtype)
     if params.kind == "paper":
         base = result.paper_reward
+    elif params.kind == "track":
+        base = result.paper_reward if result.track_reward is None else result.track_reward
     else:
         base = passed - 1.0  # -1 a step, 0 on the step that reaches the gate
     return base + params.success_bonus * passed - params.failure_penalty * failed
