@@ -232,7 +232,7 @@ class StepResult(NamedTuple):
     out_of_bounds: torch.Tensor  # [...] bool: left the field (and did not pass the gate)
     paper_reward: torch.Tensor  # [...] equation (2) on the state after the step
     ground_velocity: torch.Tensor | None = None  # [..., 2] displacement / D, with a current
-    track_reward: torch.Tensor | None = None  # [...] equation (2) on the ground track, with a current
+    track_reward: torch.Tensor | None = None  # [...] equation (2) on the ground track (current)
 
 
 def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
