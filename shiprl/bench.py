@@ -394,7 +394,7 @@ def plain_ddpg_runner(updates: int, batch: int = BATCH) -> Callable[[], int]:
 
 def sb3_update_runner(kind: str, updates: int, batch: int = BATCH,
                       size: int = 51_200) -> Callable[[], int] | None:
-    """Stable-Baselines3's DDPG or TD3 (``kind``) at the paper's sizes (actor 200, 200;
+    """Stable-Baselines3's DDPG, TD3 or SAC (``kind``) at the paper's sizes (actor 200, 200;
     critic 400, 300), timed as ``model.train(gradient_steps=updates, batch_size=batch)`` on
     a replay buffer filled with ``size`` transitions of the ship environment (random
     actions); None when stable-baselines3 is not installed."""
@@ -414,7 +414,7 @@ def sb3_update_runner(kind: str, updates: int, batch: int = BATCH,
         action_space = gym.spaces.Box(-params.max_rate, params.max_rate, (1,),
                                       dtype="float32")
 
-    cls = {"ddpg": sb3.DDPG, "td3": sb3.TD3}[kind]
+    cls = {"ddpg": sb3.DDPG, "td3": sb3.TD3, "sac": sb3.SAC}[kind]
     model = cls("MlpPolicy", Spaces(), buffer_size=size, learning_starts=0, batch_size=batch,
                 policy_kwargs={"net_arch": {"pi": [200, 200], "qf": [400, 300]}},
                 device="cpu", seed=0, verbose=0)
@@ -534,6 +534,9 @@ def optim_section(args: argparse.Namespace) -> None:
         "SB3 TD3": sb3_update_runner("td3", steps),
         "NAF (pipeline)": pipeline_update_runner("naf", steps),
         "SAC (pipeline)": pipeline_update_runner("sac", steps),
+        "SAC (TorchRL's SACLoss)": pipeline_update_runner(
+            "sac", steps, overrides=("optimizer.fused=true", "algo.fused_loss=false")),
+        "SB3 SAC": sb3_update_runner("sac", steps),
         "DDPG (plain PyTorch)": plain_ddpg_runner(steps),
     }
     compile_seconds = {}
@@ -562,7 +565,8 @@ def optim_section(args: argparse.Namespace) -> None:
                               f"{table[t][name]:.0f}" for t in args.optim_threads])
     for name, base in (("DDPG pipeline / SB3 DDPG", "SB3 DDPG"),
                        ("DDPG pipeline / before", "DDPG (before)"),
-                       ("TD3 pipeline / SB3 TD3", "SB3 TD3")):
+                       ("TD3 pipeline / SB3 TD3", "SB3 TD3"),
+                       ("SAC pipeline / SB3 SAC", "SB3 SAC")):
         rows.append([name] + ["-" if base not in present else
                               f"{table[t][name.split()[0] + ' (pipeline)'] / table[t][base]:.2f}"
                               for t in args.optim_threads])
@@ -577,9 +581,9 @@ def optim_section(args: argparse.Namespace) -> None:
     for algo, seconds in compile_seconds.items():
         print(f"\n{algo.upper()} (pipeline, compiled): torch.compile of the update took "
               f"{seconds:.0f} s (first 50 steps, one thread)", end="")
-    print("\n\nDDPG and TD3 (pipeline) compute their losses with one critic pass on the replay "
-          "states\n(shiprl.algorithms.fused): fewer FLOPs than the bound's DDPGLoss update "
-          "counts.")
+    print("\n\nDDPG, TD3 and SAC (pipeline) compute their losses with one critic pass on the "
+          "replay states\n(shiprl.algorithms.fused): fewer FLOPs than the bound's DDPGLoss "
+          "update counts.")
     print()
 
 

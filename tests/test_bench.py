@@ -37,7 +37,7 @@ def test_sb3_runner_is_none_without_stable_baselines3(monkeypatch):
     assert "pip install .[bench]" in bench.SB3_MISSING
 
 
-@pytest.mark.parametrize("kind", ["ddpg", "td3"])
+@pytest.mark.parametrize("kind", ["ddpg", "td3", "sac"])
 def test_sb3_runner_trains_on_a_filled_buffer(kind):
     pytest.importorskip("stable_baselines3")
     run = bench.sb3_update_runner(kind, 2, batch=32, size=512)

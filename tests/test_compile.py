@@ -10,7 +10,7 @@ import torch
 from torchrl.objectives import SoftUpdate
 
 from shiprl.algorithms import ALGORITHMS
-from shiprl.algorithms.fused import FusedDDPGLosses, FusedTD3Losses
+from shiprl.algorithms.fused import FusedDDPGLosses, FusedSACLosses, FusedTD3Losses
 from shiprl.compile import CompileOptions, ForeachSoftUpdate, UpdateStep, adam_kind
 from shiprl.configs import compose_config
 from shiprl.envs import ShipSteeringEnv
@@ -33,13 +33,14 @@ def _params(learner):
 
 
 @pytest.mark.parametrize(("algo", "kind"), [("ddpg", FusedDDPGLosses),
-                                           ("td3", FusedTD3Losses)])
+                                           ("td3", FusedTD3Losses),
+                                           ("sac", FusedSACLosses)])
 def test_fused_losses_match_torchrl_values_and_gradients(algo, kind):
     _, learner, batch = _setup(algo)
     learner.compute_losses(batch.clone())
     assert type(learner._fused) is kind
     params = _params(learner)
-    torch.manual_seed(1)  # TD3's target smoothing noise
+    torch.manual_seed(1)  # TD3's target smoothing noise, SAC's sampled actions
     reference = learner.loss(batch.clone())
     sum(v for k, v in reference.items() if k.startswith("loss")).backward()
     expected = [p.grad.clone() for p in params]
@@ -65,11 +66,39 @@ def test_fused_ddpg_losses_bootstrap_only_non_terminal_states():
                                batch[("next", "reward")][:128].squeeze(-1))
 
 
-def test_other_learners_keep_their_torchrl_losses():
-    for algo in ("sac", "naf"):
-        _, learner, batch = _setup(algo)
-        learner.compute_losses(batch)
-        assert learner.__dict__.get("_fused") is None
+def test_fused_sac_losses_bootstrap_only_non_terminal_states():
+    _, learner, batch = _setup("sac")
+    batch[("next", "terminated")][:128] = True
+    torch.manual_seed(2)
+    reference = learner.loss(batch.clone())
+    torch.manual_seed(2)
+    fused = learner.compute_losses(batch.clone())
+    for key in ("loss_qvalue", "loss_actor", "loss_alpha"):
+        torch.testing.assert_close(fused[key], reference[key], rtol=1e-5, atol=1e-6)
+    # with every next state terminal the target is the reward alone: the critics' loss is
+    # the sum over both critics of their mean squared error to the reward
+    batch[("next", "terminated")][:] = True
+    fused = learner.compute_losses(batch.clone())
+    reward = batch[("next", "reward")].squeeze(-1)
+    expected = 0.0
+    with torch.no_grad():
+        for i in range(2):
+            with learner.loss.qvalue_network_params[i]["module"].to_module(learner.critic_net):
+                q = learner.critic_net(batch["observation"], batch["action"]).squeeze(-1)
+            expected = expected + (q - reward).pow(2).mean()
+    torch.testing.assert_close(fused["loss_qvalue"].detach(), expected, rtol=1e-5, atol=1e-6)
+    _, learner, batch = _setup("naf")
+    learner.compute_losses(batch)
+    assert learner.__dict__.get("_fused") is None
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
+def test_fused_loss_false_keeps_the_torchrl_loss(algo):
+    cfg = compose_config([f"algo={algo}", "algo.fused_loss=false"])
+    learner = ALGORITHMS[algo](cfg.algo, cfg.exploration, ship_params(cfg))
+    _, _, batch = _setup(algo)
+    learner.compute_losses(batch)
+    assert learner.__dict__.get("_fused") is None
 
 
 def test_foreach_soft_update_matches_torchrl_soft_update():

@@ -21,5 +21,6 @@ target_entropy: auto         # target policy entropy; auto = minus the action di
 actor_final_init: 3.0e-3     # uniform init bound of the actor's last layer
 critic_final_init: 3.0e-4    # uniform init bound of the critics' last layer
 loss_function: l2            # critic regression loss: l2 (the paper's) | l1 | smooth_l1
+fused_loss: true             # SACLoss's losses with the critics' work shared (shiprl.algorithms.fused); false: TorchRL's loss as it is
 actor_bound: null            # |the actor's pre-tanh output| beyond this (e.g. 3) is penalised, so tanh cannot saturate for good (null = off)
 actor_bound_coef: 1.0        # weight of that penalty, mean squared excess

@@ -17,19 +17,29 @@ parameters stacked, as ``TD3Loss`` keeps them, and run as batched products): ``T
 both critics on (s, mu(s)) for an actor loss that uses the first; here that is the rank-one
 term on the shared state part too.
 
+:class:`FusedSACLosses` does it for TorchRL's ``SACLoss`` (version 2: twin critics, no value
+network): its actor loss runs both critics on (s, a~pi(s)) with detached parameters, here the
+rank-one term on the critics' shared state part again; the tanh-Gaussian's sample and log
+probability are ``TanhNormal``'s (the same pre-tanh value scored, the same noise drawn in the
+same order), so a seeded step gives the same values.
+
 The parameters are the loss module's own tensors (the optimiser's parameters and the soft
 update's targets), read once; nothing is copied.
 """
 
 from __future__ import annotations
 
+import math
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torch.nn import functional as F
+from torchrl.modules.distributions.utils import safetanh_noeps
 
-from shiprl.models import DDPGActor, DDPGCritic
+from shiprl.models import DDPGActor, DDPGCritic, GaussianActor
 
-__all__ = ["FusedDDPGLosses", "FusedTD3Losses", "fused_ddpg_losses", "fused_td3_losses"]
+__all__ = ["FusedDDPGLosses", "FusedSACLosses", "FusedTD3Losses", "fused_ddpg_losses",
+           "fused_sac_losses", "fused_td3_losses"]
 
 ACTOR_KEYS = ("body.0.weight", "body.0.bias", "body.2.weight", "body.2.bias", "head.weight",
               "head.bias")
@@ -37,8 +47,12 @@ CRITIC_KEYS = ("first.weight", "first.bias", "second.weight", "second.bias", "he
                "head.bias")
 
 
-def _tensors(params, names) -> list[torch.Tensor]:
-    return [params.get(("module", *name.split("."))) for name in names]
+_LOG_2 = math.log(2.0)
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+def _tensors(params, names, prefix=("module",)) -> list[torch.Tensor]:
+    return [params.get((*prefix, *name.split("."))) for name in names]
 
 
 def _actor(features: torch.Tensor, w: list[torch.Tensor], max_rate: float) -> torch.Tensor:
@@ -207,3 +221,102 @@ def fused_td3_losses(loss, actor, critic, gamma: float) -> FusedTD3Losses | None
     if loss.num_qvalue_nets != 2:
         return None
     return FusedTD3Losses(loss, actor, critic, gamma)
+
+
+class FusedSACLosses(FusedDDPGLosses):
+    """``losses(batch)`` -> the TensorDict ``SACLoss`` returns (``loss_actor``,
+    ``loss_qvalue``, ``loss_alpha``, ``alpha``, ``entropy``; the replay priority is left out,
+    as for TD3). The actor is a :class:`shiprl.models.GaussianActor` under TanhNormal with
+    bounds +-max_rate; the next actions come from the current actor (SAC has no target
+    actor), the target is the smaller of the target critics minus alpha times the next
+    action's log probability."""
+
+    critic_name = "qvalue_network"
+
+    def __init__(self, loss, actor: GaussianActor, critic: DDPGCritic, gamma: float):
+        self.loss = loss  # alpha (log_alpha, its clamp) and the target entropy are read live
+        self.gamma = float(gamma)
+        self.max_rate = float(critic.max_rate)
+        self.min_scale = float(actor.min_scale)
+        self.actor_features, self.critic_features = actor.features, critic.features
+        self.same_features = actor.features.kind == critic.features.kind
+        self.actor = _tensors(loss.actor_network_params, ACTOR_KEYS, ("module", "0", "module"))
+        self.critic = _tensors(loss.qvalue_network_params, CRITIC_KEYS)
+        self.target_critic = _tensors(loss.target_qvalue_network_params, CRITIC_KEYS)
+
+    def _sample(self, features: torch.Tensor):
+        """(action in rad/s, its log probability [B], the location): TanhNormal's
+        ``rsample_and_log_prob`` with loc, softplus(.) + min_scale from the actor."""
+        w = self.actor
+        h = torch.relu(F.linear(features, w[0], w[1]))
+        h = torch.relu(F.linear(h, w[2], w[3]))
+        loc, raw_scale = F.linear(h, w[4], w[5]).chunk(2, -1)
+        scale = F.softplus(raw_scale) + self.min_scale
+        noise = torch.empty_like(loc).normal_()  # what Normal.rsample draws
+        pre = loc + scale * noise
+        action = self.max_rate * safetanh_noeps(pre)
+        # log N(pre; loc, scale) - log |d action / d pre|, the tanh's and the scaling's
+        log_prob = (-0.5 * noise.pow(2) - scale.log() - _HALF_LOG_2PI
+                    - 2.0 * (_LOG_2 - pre - F.softplus(-2.0 * pre)) - math.log(self.max_rate))
+        return action, log_prob.sum(-1), loc
+
+    def __call__(self, batch: TensorDictBase) -> TensorDict:
+        m = self.max_rate
+        state, action = batch.get("observation"), batch.get("action")
+        reward = batch.get(("next", "reward"))
+        terminated = batch.get(("next", "terminated"))
+        alpha = self.loss._alpha  # exp(log_alpha), detached (and clamped as SACLoss does)
+        with torch.no_grad():  # SACLoss draws the next actions' noise first
+            next_actor, next_critic = self._features(batch.get(("next", "observation")))
+            next_action, next_log_prob, _ = self._sample(next_actor)
+            next_q = _twin_critic(next_critic, next_action, self.target_critic, m).squeeze(-1)
+            next_value = (next_q - alpha * next_log_prob).min(0)[0]
+            target = (reward.squeeze(-1)
+                      + self.gamma * (~terminated.squeeze(-1)).to(reward.dtype) * next_value)
+        f_actor, f_critic = self._features(state)
+        w1, b1, w2, b2, w3, b3 = self.critic
+        x = f_critic.expand(w1.shape[0], *f_critic.shape)
+        h1 = torch.relu(torch.baddbmm(b1.unsqueeze(1), x, w1.transpose(1, 2)))
+        state_part = torch.bmm(h1, w2[:, :, :-1].transpose(1, 2))  # [critics, B, hidden]
+        action_weight = w2[:, :, -1].unsqueeze(1)  # [critics, 1, hidden]
+        h2 = torch.relu(state_part + b2.unsqueeze(1) + (action / m) * action_weight)
+        pred = torch.baddbmm(b3.unsqueeze(1), h2, w3.transpose(1, 2)).squeeze(-1)
+        loss_qvalue = (pred - target).pow(2).sum(0).mean()
+        policy_action, log_prob, _ = self._sample(f_actor)
+        h2_pi = torch.relu(state_part.detach() + b2.detach().unsqueeze(1)
+                           + (policy_action / m) * action_weight.detach())
+        q_pi = torch.baddbmm(b3.detach().unsqueeze(1), h2_pi,
+                             w3.detach().transpose(1, 2)).squeeze(-1)
+        loss_actor = (alpha * log_prob - q_pi.min(0)[0]).mean()
+        log_prob = log_prob.detach()
+        loss_alpha = (-self.loss.log_alpha * (log_prob + self.loss.target_entropy)).mean()
+        return TensorDict(
+            {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue, "loss_alpha": loss_alpha,
+             "alpha": alpha, "entropy": -log_prob.mean()},
+            batch_size=[],
+        )
+
+
+def fused_sac_losses(loss, actor, critic, gamma: float) -> FusedSACLosses | None:
+    """The fused losses of a ``SACLoss`` (version 2, two critics, squared error, mean
+    reduction) with the paper's critics and a :class:`GaussianActor` under TanhNormal, or
+    None (then ``SACLoss`` itself computes the losses)."""
+    from torchrl.modules import TanhNormal
+    from torchrl.objectives import SACLoss
+    from torchrl.objectives.value import TD0Estimator
+
+    if type(loss) is not SACLoss or type(actor) is not GaussianActor:
+        return None
+    if type(critic) is not DDPGCritic or critic.second.in_features != critic.first.out_features + 1:
+        return None
+    if (loss._version != 2 or loss.num_qvalue_nets != 2 or loss.loss_function != "l2"
+            or loss.reduction != "mean" or loss.skip_done_states
+            or not isinstance(loss.value_estimator, TD0Estimator) or len(actor.body) != 4):
+        return None
+    head = loss.actor_network.module[-1]  # the probabilistic module: its distribution
+    kwargs = head.distribution_kwargs
+    if (head.distribution_class is not TanhNormal or kwargs.get("tanh_loc", False)
+            or not kwargs.get("safe_tanh", True)
+            or (kwargs.get("low"), kwargs.get("high")) != (-actor.max_rate, actor.max_rate)):
+        return None
+    return FusedSACLosses(loss, actor, critic, gamma)

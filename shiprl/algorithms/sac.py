@@ -8,6 +8,7 @@ from torchrl.modules import ProbabilisticActor, TanhNormal
 from torchrl.objectives import SACLoss
 
 from shiprl.algorithms.ddpg import DDPG
+from shiprl.algorithms.fused import fused_sac_losses
 from shiprl.algorithms.td3 import LOSS_FUNCTIONS
 from shiprl.models import GaussianActor, GaussianActorMean
 
@@ -20,12 +21,13 @@ class SAC(DDPG):
     name = "sac"
     learning_rate_keys = ("actor_lr", "critic_lr", "alpha_lr")
     critic_params = "qvalue_network_params"
-    fuse = None  # SACLoss computes its losses
+    fuse = staticmethod(fused_sac_losses)
 
     def _make_policies(self):
         algo = self.cfg
         actor = GaussianActor(self.params, tuple(algo.actor_hidden), algo.features,
                               algo.actor_final_init)
+        self.actor_net = actor
         policy = ProbabilisticActor(
             TensorDictModule(actor, in_keys=["observation"], out_keys=["loc", "scale"]),
             in_keys=["loc", "scale"],
