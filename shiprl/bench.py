@@ -165,7 +165,8 @@ def collector_runner(n: int, steps: int, batches: int) -> tuple[Callable[[], int
 
     frames = n * steps
     collector = Collector(
-        _env(n), policy=None, frames_per_batch=frames, total_frames=frames * batches
+        _env(n), policy=None, frames_per_batch=frames, total_frames=frames * batches,
+        track_traj_ids=False,  # as the trainer's collector
     )
     iterator = iter(collector)
 

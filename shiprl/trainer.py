@@ -93,6 +93,7 @@ def make_collector(cfg: DictConfig, env: EnvBase, policy,
         init_random_frames=cfg.collector.init_random_frames,
         exploration_type=ExplorationType.RANDOM,
         device=device,
+        track_traj_ids=False,  # ("collector", "traj_ids"): nothing reads them; a cost per step
     )
 
 
