@@ -55,7 +55,7 @@ test-lowest:  ## the fast suite against the lowest declared dependency versions
 lint: install
 	$(BIN)/ruff check .
 
-# The bench extra brings stable-baselines3 (its DDPG and TD3 are timed beside the pipeline's);
+# The bench extra brings stable-baselines3 (its DDPG, TD3 and SAC are timed beside the pipeline's);
 # the installed torch is pinned in the same pip call, so that pip keeps it.
 BENCH_STAMP := $(VENV)/.installed-bench
 $(BENCH_STAMP): pyproject.toml $(STAMP)

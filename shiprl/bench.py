@@ -26,7 +26,7 @@ at 1,048,576) rollout and Collector are left out and T is 10.
 
 Section ``optim``: optimisation steps per second (batch 256, the paper's sizes) of the
 pipeline's learners, of its DDPG update as it ran before :mod:`shiprl.compile`, of a plain
-PyTorch DDPG loop and of Stable-Baselines3's DDPG and TD3 (``pip install .[bench]``), all
+PyTorch DDPG loop and of Stable-Baselines3's DDPG, TD3 and SAC (``pip install .[bench]``), all
 round-robin in one process, for each ``--optim-threads``; and the FLOP bound: torch sgemm
 timed at every matrix product of the DDPG update (forward and backward, batch 256) gives the
 measured GFLOP/s, and the update's FLOP count divided by it the updates/s bound.
