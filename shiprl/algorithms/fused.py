@@ -158,6 +158,28 @@ def _twin_critic(features: torch.Tensor, action: torch.Tensor, w: list[torch.Ten
     return torch.baddbmm(w[5].unsqueeze(1), h, w[4].transpose(1, 2))
 
 
+def _twin_critic_shared(features: torch.Tensor, action: torch.Tensor, w: list[torch.Tensor],
+                        max_rate: float):
+    """Both critics on the replay pairs (s, a): (their values [critics, B], ``q_at``), where
+    ``q_at(new_action)`` gives both critics' values at (s, new_action) [critics, B] from the
+    state part of this pass, with the critics' parameters detached (an actor's loss)."""
+    w1, b1, w2, b2, w3, b3 = w
+    x = features.expand(w1.shape[0], *features.shape)
+    h1 = torch.relu(torch.baddbmm(b1.unsqueeze(1), x, w1.transpose(1, 2)))
+    state_part = torch.bmm(h1, w2[:, :, :-1].transpose(1, 2))  # [critics, B, hidden]
+    action_weight = w2[:, :, -1].unsqueeze(1)  # [critics, 1, hidden]
+    h2 = torch.relu(state_part + b2.unsqueeze(1) + (action / max_rate) * action_weight)
+    values = torch.baddbmm(b3.unsqueeze(1), h2, w3.transpose(1, 2)).squeeze(-1)
+
+    def q_at(new_action: torch.Tensor) -> torch.Tensor:
+        h2_new = torch.relu(state_part.detach() + b2.detach().unsqueeze(1)
+                            + (new_action / max_rate) * action_weight.detach())
+        return torch.baddbmm(b3.detach().unsqueeze(1), h2_new,
+                             w3.detach().transpose(1, 2)).squeeze(-1)
+
+    return values, q_at
+
+
 class FusedTD3Losses(FusedDDPGLosses):
     """``losses(batch)`` -> the TensorDict ``TD3Loss`` returns (``loss_actor``,
     ``loss_qvalue``, ``state_action_value_actor``, ``next_state_value``, ``pred_value``,
@@ -189,18 +211,9 @@ class FusedTD3Losses(FusedDDPGLosses):
             next_value = next_q.squeeze(-1).min(0)[0]
             target = (reward.squeeze(-1)
                       + self.gamma * (~terminated.squeeze(-1)).to(reward.dtype) * next_value)
-        w1, b1, w2, b2, w3, b3 = self.critic
-        x = f_critic.expand(w1.shape[0], *f_critic.shape)
-        h1 = torch.relu(torch.baddbmm(b1.unsqueeze(1), x, w1.transpose(1, 2)))
-        state_part = torch.bmm(h1, w2[:, :, :-1].transpose(1, 2))  # [critics, B, hidden]
-        action_weight = w2[:, :, -1].unsqueeze(1)  # [critics, 1, hidden]
-        h2 = torch.relu(state_part + b2.unsqueeze(1) + (action / m) * action_weight)
-        pred = torch.baddbmm(b3.unsqueeze(1), h2, w3.transpose(1, 2)).squeeze(-1)
+        pred, q_at = _twin_critic_shared(f_critic, action, self.critic, m)
         loss_qvalue = (pred - target).pow(2).sum(0).mean()
-        h2_mu = torch.relu(state_part.detach() + b2.detach().unsqueeze(1)
-                           + (mu / m) * action_weight.detach())
-        q_mu = torch.baddbmm(b3.detach().unsqueeze(1), h2_mu,
-                             w3.detach().transpose(1, 2)).squeeze(-1)
+        q_mu = q_at(mu)
         loss_actor = -q_mu[0].mean()
         pred_d = pred.detach()
         return TensorDict(
@@ -274,20 +287,10 @@ class FusedSACLosses(FusedDDPGLosses):
             target = (reward.squeeze(-1)
                       + self.gamma * (~terminated.squeeze(-1)).to(reward.dtype) * next_value)
         f_actor, f_critic = self._features(state)
-        w1, b1, w2, b2, w3, b3 = self.critic
-        x = f_critic.expand(w1.shape[0], *f_critic.shape)
-        h1 = torch.relu(torch.baddbmm(b1.unsqueeze(1), x, w1.transpose(1, 2)))
-        state_part = torch.bmm(h1, w2[:, :, :-1].transpose(1, 2))  # [critics, B, hidden]
-        action_weight = w2[:, :, -1].unsqueeze(1)  # [critics, 1, hidden]
-        h2 = torch.relu(state_part + b2.unsqueeze(1) + (action / m) * action_weight)
-        pred = torch.baddbmm(b3.unsqueeze(1), h2, w3.transpose(1, 2)).squeeze(-1)
+        pred, q_at = _twin_critic_shared(f_critic, action, self.critic, m)
         loss_qvalue = (pred - target).pow(2).sum(0).mean()
         policy_action, log_prob, _ = self._sample(f_actor)
-        h2_pi = torch.relu(state_part.detach() + b2.detach().unsqueeze(1)
-                           + (policy_action / m) * action_weight.detach())
-        q_pi = torch.baddbmm(b3.detach().unsqueeze(1), h2_pi,
-                             w3.detach().transpose(1, 2)).squeeze(-1)
-        loss_actor = (alpha * log_prob - q_pi.min(0)[0]).mean()
+        loss_actor = (alpha * log_prob - q_at(policy_action).min(0)[0]).mean()
         log_prob = log_prob.detach()
         loss_alpha = (-self.loss.log_alpha * (log_prob + self.loss.target_entropy)).mean()
         return TensorDict(
