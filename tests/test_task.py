@@ -437,6 +437,16 @@ def test_naf_bounds_mu_by_default_on_the_current_and_slalom_only(overrides, mu_b
     assert compose_config(overrides).algo.mu_bound == mu_bound
 
 
+@pytest.mark.parametrize(("overrides", "kind"),
+                         [([], "paper"), (["task=current"], "track"), (["task=slalom"], "paper"),
+                          (["task=current", "env.reward.kind=paper"], "paper"),
+                          (["task=current", "algo=td3"], "track")])
+def test_the_current_task_pays_the_ground_track(overrides, kind):
+    from shiprl.configs import compose_config
+
+    assert compose_config(overrides).env.reward.kind == kind
+
+
 def test_the_learner_task_settings_leave_the_other_learners_alone():
     from shiprl.configs import compose_config
 
