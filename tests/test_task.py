@@ -85,6 +85,29 @@ def _current_episode_start(raw):
     return current
 
 
+def test_track_reward_in_both_envs():
+    """Under a current, both environments pay equation (2) on the ground track with
+    ``kind="track"``: computed here from the state after the step and the current."""
+    current = [1.5, -0.5]
+    track = RewardParams(kind="track")
+    env = ShipSteeringEnv(1, params=CURRENT, reward=track)
+    td = env.reset_to(torch.tensor([FIXED + current]))
+    gym_env = ShipSteeringGymEnv(params=CURRENT, reward=track)
+    gym_env.reset(options={"state": FIXED, "current": current})
+    for action in (0.1, -0.2, 0.05):
+        nxt, td = _step_env(env, td, action)
+        gym_obs, gym_reward, *_ = gym_env.step([action])
+        x, y, theta = (float(v) for v in nxt["observation"][0, :3])
+        gx, gy = 900.0, 900.0  # the paper's gate centre
+        track_angle = math.atan2(3.0 * math.sin(theta) + current[0],
+                                 3.0 * math.cos(theta) + current[1])
+        angle = math.remainder(math.atan2(gx - x, gy - y) - track_angle, 2 * math.pi)
+        expected = math.exp(-(angle / math.pi) ** 2)
+        assert float(nxt["reward"][0, 0]) == pytest.approx(expected, abs=1e-5)
+        assert gym_reward == pytest.approx(expected, abs=1e-5)
+        np.testing.assert_allclose(gym_obs[:3], nxt["observation"][0, :3].numpy(), atol=1e-5)
+
+
 def test_current_episode_golden_both_envs():
     raw = _golden("current_episode.csv")
     current = _current_episode_start(raw)
