@@ -118,7 +118,7 @@ class DDPGConfig(AlgoConfig):
     actor_final_init: float = 3e-3
     critic_final_init: float = 3e-4
     fused_loss: bool = True
-    actor_bound: float | None = None
+    actor_bound: float | None = 3.0
     actor_bound_coef: float = 1.0
 
 
@@ -132,6 +132,7 @@ class TD3Config(DDPGConfig):
     policy_noise: float = 0.2
     noise_clip: float = 0.5
     loss_function: str = "l2"
+    actor_bound: float | None = None
 
 
 @dataclass
@@ -146,6 +147,7 @@ class SACConfig(DDPGConfig):
     target_entropy: Any = "auto"
     noise: str = "none"
     loss_function: str = "l2"
+    actor_bound: float | None = None
 
 
 @dataclass

@@ -167,7 +167,8 @@ def test_actor_bound_penalises_the_pre_tanh_output_beyond_the_bound_only(name):
     assert float(head_bias.grad.abs().sum()) > 0
     _saturate(algo, -2.5)
     assert float(algo.compute_losses(batch(16))["loss_actor_bound"]) == 0.0
-    assert "loss_actor_bound" not in learner(name).compute_losses(batch(16)).keys()
+    assert "loss_actor_bound" not in learner(name, actor_bound=None).compute_losses(
+        batch(16)).keys()
 
 
 def test_td3_applies_the_actor_bound_on_its_actor_steps_only():

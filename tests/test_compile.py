@@ -19,7 +19,9 @@ from shiprl.validation import ship_params
 
 
 def _setup(algo: str, seed: int = 0):
-    cfg = compose_config([f"algo={algo}"])
+    # DDPG's actor bound (on by default) adds a loss of its own, which TorchRL's losses
+    # compared with here do not have
+    cfg = compose_config([f"algo={algo}"] + (["algo.actor_bound=null"] if algo == "ddpg" else []))
     params = ship_params(cfg)
     torch.manual_seed(seed)
     learner = ALGORITHMS[algo](cfg.algo, cfg.exploration, params)
@@ -54,6 +56,34 @@ def test_fused_losses_match_torchrl_values_and_gradients(algo, kind):
         torch.testing.assert_close(fused[key], reference[key], rtol=1e-5, atol=1e-6)
     for p, grad in zip(params, expected, strict=True):
         torch.testing.assert_close(p.grad, grad, rtol=1e-4, atol=1e-7)
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
+def test_the_actor_bound_from_the_fused_actor_pass_is_the_separate_one(algo):
+    """With the fused losses the actor bound takes the pre-tanh output of their actor pass
+    instead of a pass of its own: the same loss and gradients."""
+    cfg = compose_config([f"algo={algo}", "algo.actor_bound=1e-4"])  # almost every state
+    _, _, batch = _setup(algo)
+    torch.manual_seed(0)
+    learner = ALGORITHMS[algo](cfg.algo, cfg.exploration, ship_params(cfg))
+    params = _params(learner)
+    torch.manual_seed(1)
+    fused = learner.compute_losses(batch.clone())
+    assert learner._fused is not None and "actor_preactivation" not in fused.keys()
+    fused["loss_actor_bound"].backward()
+    expected = float(fused["loss_actor_bound"].detach())
+    grads = [p.grad.clone() if p.grad is not None else None for p in params]
+    for p in params:
+        p.grad = None
+    pre = learner.greedy.preactivation(batch["observation"])
+    separate = torch.relu(pre.abs() - 1e-4).pow(2).mean()  # the penalty, computed here
+    separate.backward()
+    assert expected == pytest.approx(float(separate), rel=1e-5) and expected > 0
+    for p, grad in zip(params, grads, strict=True):
+        if grad is None:
+            assert p.grad is None or float(p.grad.abs().sum()) == 0
+        else:
+            torch.testing.assert_close(p.grad, grad, rtol=1e-4, atol=1e-8)
 
 
 def test_fused_ddpg_losses_bootstrap_only_non_terminal_states():

@@ -476,4 +476,5 @@ def test_the_learner_task_settings_leave_the_other_learners_alone():
     for task in ("current", "slalom"):
         for algo in ("ddpg", "td3", "sac"):
             cfg = compose_config([f"task={task}", f"algo={algo}"])
-            assert "mu_bound" not in cfg.algo and cfg.algo.actor_bound is None
+            assert "mu_bound" not in cfg.algo
+            assert cfg.algo.actor_bound == (3.0 if algo == "ddpg" else None)  # their own defaults

@@ -7,7 +7,7 @@ from torchrl.modules import ValueOperator
 from torchrl.objectives import DDPGLoss
 
 from shiprl.algorithms.base import Algorithm
-from shiprl.algorithms.fused import fused_ddpg_losses
+from shiprl.algorithms.fused import PREACTIVATION, fused_ddpg_losses
 from shiprl.models import DDPGActor, DDPGCritic
 from shiprl.objectives.saturation import saturation_penalty
 
@@ -62,9 +62,11 @@ class DDPG(Algorithm):
                                   getattr(self, "critic_net", None), self.cfg.gamma)
             self._fused = fused
         losses = self.loss(batch) if fused is None else fused(batch)
+        preact = losses.pop(PREACTIVATION, None)  # the fused losses' actor pass gives it
         bound = self.cfg.get("actor_bound")
         if bound is not None:
-            preact = self.greedy.preactivation(batch.get("observation"))
+            if preact is None:
+                preact = self.greedy.preactivation(batch.get("observation"))
             losses.set("loss_actor_bound",
                        saturation_penalty(preact, bound, self.cfg.actor_bound_coef))
         return losses

@@ -38,8 +38,8 @@ from torchrl.modules.distributions.utils import safetanh_noeps
 
 from shiprl.models import DDPGActor, DDPGCritic, GaussianActor
 
-__all__ = ["FusedDDPGLosses", "FusedSACLosses", "FusedTD3Losses", "fused_ddpg_losses",
-           "fused_sac_losses", "fused_td3_losses"]
+__all__ = ["PREACTIVATION", "FusedDDPGLosses", "FusedSACLosses", "FusedTD3Losses",
+           "fused_ddpg_losses", "fused_sac_losses", "fused_td3_losses"]
 
 ACTOR_KEYS = ("body.0.weight", "body.0.bias", "body.2.weight", "body.2.bias", "head.weight",
               "head.bias")
@@ -55,10 +55,19 @@ def _tensors(params, names, prefix=("module",)) -> list[torch.Tensor]:
     return [params.get((*prefix, *name.split("."))) for name in names]
 
 
-def _actor(features: torch.Tensor, w: list[torch.Tensor], max_rate: float) -> torch.Tensor:
+#: the key of the actor's pre-tanh output in the fused losses' TensorDict (SAC: the
+#: location), for the learner's actor bound; not a loss, the learner takes it out
+PREACTIVATION = "actor_preactivation"
+
+
+def _actor_preactivation(features: torch.Tensor, w: list[torch.Tensor]) -> torch.Tensor:
     h = torch.relu(F.linear(features, w[0], w[1]))
     h = torch.relu(F.linear(h, w[2], w[3]))
-    return max_rate * torch.tanh(F.linear(h, w[4], w[5]))
+    return F.linear(h, w[4], w[5])
+
+
+def _actor(features: torch.Tensor, w: list[torch.Tensor], max_rate: float) -> torch.Tensor:
+    return max_rate * torch.tanh(_actor_preactivation(features, w))
 
 
 def _critic(features: torch.Tensor, action: torch.Tensor, w: list[torch.Tensor],
@@ -114,7 +123,8 @@ class FusedDDPGLosses:
         h2 = torch.relu(state_part + b2 + (action / m) * action_weight)
         pred = F.linear(h2, w3, b3).squeeze(-1)
         loss_value = F.mse_loss(pred, target)
-        mu = _actor(f_actor, self.actor, m)
+        pre = _actor_preactivation(f_actor, self.actor)
+        mu = m * torch.tanh(pre)
         h2_mu = torch.relu(state_part.detach() + b2.detach() + (mu / m) * action_weight.detach())
         loss_actor = -F.linear(h2_mu, w3.detach(), b3.detach()).mean()
         with torch.no_grad():
@@ -123,7 +133,7 @@ class FusedDDPGLosses:
         return TensorDict(
             {"loss_actor": loss_actor, "loss_value": loss_value, "pred_value": pred_d,
              "pred_value_max": pred_d.max(), "target_value": target,
-             "target_value_max": target.max(), "td_error": td_error},
+             "target_value_max": target.max(), "td_error": td_error, PREACTIVATION: pre},
             batch_size=[],
         )
 
@@ -200,7 +210,8 @@ class FusedTD3Losses(FusedDDPGLosses):
         reward = batch.get(("next", "reward"))
         terminated = batch.get(("next", "terminated"))
         f_actor, f_critic = self._features(state)
-        mu = _actor(f_actor, self.actor, m)
+        pre = _actor_preactivation(f_actor, self.actor)
+        mu = m * torch.tanh(pre)
         noise = (torch.randn_like(action) * self.policy_noise).clamp(-self.noise_clip,
                                                                        self.noise_clip)
         with torch.no_grad():
@@ -219,7 +230,7 @@ class FusedTD3Losses(FusedDDPGLosses):
         return TensorDict(
             {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue,
              "state_action_value_actor": q_mu.detach(), "next_state_value": next_value,
-             "pred_value": pred_d, "target_value": target},
+             "pred_value": pred_d, "target_value": target, PREACTIVATION: pre},
             batch_size=[],
         )
 
@@ -289,13 +300,13 @@ class FusedSACLosses(FusedDDPGLosses):
         f_actor, f_critic = self._features(state)
         pred, q_at = _twin_critic_shared(f_critic, action, self.critic, m)
         loss_qvalue = (pred - target).pow(2).sum(0).mean()
-        policy_action, log_prob, _ = self._sample(f_actor)
+        policy_action, log_prob, loc = self._sample(f_actor)
         loss_actor = (alpha * log_prob - q_at(policy_action).min(0)[0]).mean()
         log_prob = log_prob.detach()
         loss_alpha = (-self.loss.log_alpha * (log_prob + self.loss.target_entropy)).mean()
         return TensorDict(
             {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue, "loss_alpha": loss_alpha,
-             "alpha": alpha, "entropy": -log_prob.mean()},
+             "alpha": alpha, "entropy": -log_prob.mean(), PREACTIVATION: loc},
             batch_size=[],
         )
 
