@@ -271,10 +271,7 @@ class FusedSACLosses(FusedDDPGLosses):
     def _sample(self, features: torch.Tensor):
         """(action in rad/s, its log probability [B], the location): TanhNormal's
         ``rsample_and_log_prob`` with loc, softplus(.) + min_scale from the actor."""
-        w = self.actor
-        h = torch.relu(F.linear(features, w[0], w[1]))
-        h = torch.relu(F.linear(h, w[2], w[3]))
-        loc, raw_scale = F.linear(h, w[4], w[5]).chunk(2, -1)
+        loc, raw_scale = _actor_preactivation(features, self.actor).chunk(2, -1)
         scale = F.softplus(raw_scale) + self.min_scale
         noise = torch.empty_like(loc).normal_()  # what Normal.rsample draws
         pre = loc + scale * noise

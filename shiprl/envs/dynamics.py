@@ -326,16 +326,21 @@ def outside_field(position: torch.Tensor, params: ShipParams) -> torch.Tensor:
     return ((position < 0) | (position > params.field_size)).any(-1)
 
 
-def gate_bearing_error(state: torch.Tensor, params: ShipParams,
-                       gate: torch.Tensor | None = None) -> torch.Tensor:
-    """Heading error towards the gate centre, wrap(bearing - theta), in [-pi, pi); ``gate``
-    [..., 4] (ax, ay, bx, by) per ship, or the paper's gate of ``params``."""
+def _gate_bearing(state: torch.Tensor, params: ShipParams,
+                  gate: torch.Tensor | None = None) -> torch.Tensor:
+    """The bearing from each ship to the (target) gate's centre, measured like the heading."""
     if gate is None:
         gx, gy = params.gate_centre
     else:
         gx, gy = 0.5 * (gate[..., 0] + gate[..., 2]), 0.5 * (gate[..., 1] + gate[..., 3])
-    bearing = torch.atan2(gx - state[..., 0], gy - state[..., 1])
-    return wrap_angle(bearing - state[..., 2])
+    return torch.atan2(gx - state[..., 0], gy - state[..., 1])
+
+
+def gate_bearing_error(state: torch.Tensor, params: ShipParams,
+                       gate: torch.Tensor | None = None) -> torch.Tensor:
+    """Heading error towards the gate centre, wrap(bearing - theta), in [-pi, pi); ``gate``
+    [..., 4] (ax, ay, bx, by) per ship, or the paper's gate of ``params``."""
+    return wrap_angle(_gate_bearing(state, params, gate) - state[..., 2])
 
 
 def track_reward(state: torch.Tensor, current: torch.Tensor, params: ShipParams,
@@ -345,11 +350,7 @@ def track_reward(state: torch.Tensor, current: torch.Tensor, params: ShipParams,
     V (sin theta, cos theta) + c. Under a current, pointing the heading at the gate (what
     the paper's reward pays for) lets the water carry the ship past it; pointing the ground
     track at it is the course-over-ground pursuit. Without a current it is the paper's."""
-    if gate is None:
-        gx, gy = params.gate_centre
-    else:
-        gx, gy = 0.5 * (gate[..., 0] + gate[..., 2]), 0.5 * (gate[..., 1] + gate[..., 3])
-    bearing = torch.atan2(gx - state[..., 0], gy - state[..., 1])
+    bearing = _gate_bearing(state, params, gate)
     ground = ground_velocity(state[..., 2], current, params)
     angle = wrap_angle(bearing - torch.atan2(ground[..., 0], ground[..., 1]))
     return torch.exp(-((angle / math.pi) ** 2))
