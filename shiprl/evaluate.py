@@ -36,7 +36,13 @@ from shiprl.envs.rewards import RewardParams
 from shiprl.envs.ship_env import ShipSteeringEnv, sample_starts
 from shiprl.envs.task import CURRENT_COLUMNS, observation_layout, sample_currents
 from shiprl.export import policy_layout
-from shiprl.rollout import RolloutResult, rollout, success_by_current, summarize
+from shiprl.rollout import (
+    RolloutResult,
+    rollout,
+    steps_on_common_successes,
+    success_by_current,
+    summarize,
+)
 from shiprl.validation import reward_params, ship_params
 
 BASELINE_PREFIX = "baseline:"
@@ -467,12 +473,21 @@ def evaluate_controllers(
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     summaries: dict[str, dict] = {}
+    results: dict[str, RolloutResult] = {}
     for ctrl in controllers:
         states = starts_for(ctrl, start_states, starts_spec, num_starts)
         result, summary = evaluate(ctrl.module, states, ctrl.params, ctrl.reward, draw_seed)
         summaries[ctrl.label] = {"source": ctrl.source, **summary}
+        results[ctrl.label] = result
         if out is not None:
             write_episodes_csv(out / f"evaluation_{ctrl.label}.csv", result)
+    first = controllers[0].label if controllers else None
+    if first == "policy":  # a learned policy against each baseline, on the starts both pass
+        summaries[first]["steps_vs"] = {
+            label: steps_on_common_successes(results[first], other)
+            for label, other in results.items()
+            if label != first and len(other) == len(results[first])
+        }
     return summaries
 
 
@@ -501,6 +516,9 @@ def _run(cfg) -> None:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     print(format_table(summaries))
+    for label, cmp in summaries[next(iter(summaries))].get("steps_vs", {}).items():
+        print(f"policy vs {label} on the {cmp['common_successes']} starts both pass: mean steps "
+              f"{cmp['mean_steps']:.1f} vs {cmp['other_mean_steps']:.1f} ({cmp['ratio']:.3f}x)")
     print(f"written to {Path(cfg.output_dir).resolve()}")
 
 

@@ -135,6 +135,22 @@ def summarize(result: RolloutResult) -> dict:
     }
 
 
+def steps_on_common_successes(result: RolloutResult, other: RolloutResult) -> dict:
+    """Mean steps of ``result`` and of ``other`` over the start states both pass from (the
+    two rollouts index-aligned on the same starts), and their ratio: a faster controller
+    compared on the episodes where both succeed, so that neither is credited for the starts
+    the other fails. The ratio is NaN when no start is passed by both."""
+    if len(result) != len(other):
+        raise ValueError(f"the rollouts differ in length ({len(result)} and {len(other)}): "
+                         "expected the same start states")
+    both = (result.outcome == PASSED) & (other.outcome == PASSED)
+    n = int(both.sum())
+    mine = float(result.steps[both].mean()) if n else float("nan")
+    theirs = float(other.steps[both].mean()) if n else float("nan")
+    return {"common_successes": n, "mean_steps": mine, "other_mean_steps": theirs,
+            "ratio": mine / theirs if n else float("nan")}
+
+
 CURRENT_BIN = 0.5  # m/s: the width of the current-speed bins of success_by_current
 
 

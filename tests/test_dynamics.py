@@ -17,6 +17,7 @@ from shiprl.envs.dynamics import (
     gate_bearing_error,
     outside_field,
     paper_reward,
+    span_reward,
     track_reward,
     transition,
     wrap_angle,
@@ -339,6 +340,43 @@ def test_step_reward_track_kind():
     plain = transition(state, action, P)
     torch.testing.assert_close(step_reward(plain, RewardParams(kind="track")),
                                step_reward(plain, RewardParams(kind="paper")), rtol=0, atol=0)
+
+
+def test_span_reward_is_one_anywhere_between_the_gate_ends():
+    # The paper's gate runs from (850, 900) to (950, 900).
+    states = torch.tensor([
+        [900.0, 800.0, 0.0, 0.0],  # below the centre, heading north: through the gate
+        [860.0, 800.0, 0.5, 0.0],  # bears atan2(-10, 100) and atan2(90, 100): 0.5 is between
+        [700.0, 800.0, 0.0, 0.0],  # north, left of the gate: the near end bears atan2(150, 100)
+        [700.0, 800.0, math.pi / 2, 0.0],  # east: past the far end, atan2(250, 100)
+        [900.0, 1000.0, 0.0, 0.0],  # north of the gate, heading away: ends at +-atan2(50, -100)
+    ], dtype=torch.float64)
+    angles = [0.0, 0.0, math.atan2(150, 100), math.pi / 2 - math.atan2(250, 100),
+              math.atan2(50, -100)]
+    expected = torch.tensor([math.exp(-(a / math.pi) ** 2) for a in angles], dtype=torch.float64)
+    torch.testing.assert_close(span_reward(states, P), expected)
+    # It never pays less than the paper's centre angle (the centre lies inside the span).
+    assert bool((span_reward(states, P) >= paper_reward(states, P) - 1e-12).all())
+    # Under the current (3, 0) m/s, heading north from (700, 800), the ground track bears
+    # 45 degrees: between the ends' bearings atan2(150, 100) and atan2(250, 100)? No, below
+    # both, so the angle is to the near end, atan2(150, 100) - pi / 4.
+    current = torch.tensor([[3.0, 0.0]], dtype=torch.float64)
+    got = float(span_reward(states[2:3], P, current)[0])
+    assert got == pytest.approx(math.exp(-((math.atan2(150, 100) - math.pi / 4) / math.pi) ** 2))
+    # A course's target gate, given per ship: (500, 600)-(600, 600) from (550, 500), north.
+    gate = torch.tensor([[500.0, 600.0, 600.0, 600.0]], dtype=torch.float64)
+    below = torch.tensor([[550.0, 500.0, 0.0, 0.0]], dtype=torch.float64)
+    assert float(span_reward(below, P, None, gate)[0]) == 1.0
+
+
+def test_step_reward_span_kind_needs_the_span_computed():
+    state = torch.tensor([[860.0, 800.0, 0.5, 0.0]])
+    stepped = transition(state, torch.zeros(1, 1), P, span=True)
+    torch.testing.assert_close(step_reward(stepped, RewardParams(kind="span")),
+                               span_reward(stepped.next_state, P))
+    assert transition(state, torch.zeros(1, 1), P).span_reward is None  # not paid for
+    with pytest.raises(ValueError, match="span=True"):
+        step_reward(transition(state, torch.zeros(1, 1), P), RewardParams(kind="span"))
 
 
 def test_default_reward_is_paper_with_bonus_100():

@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from test_plots import make_fake_run
@@ -47,6 +48,25 @@ def test_outcomes_on_hand_built_cases():
     assert summary["out_of_bounds_rate"] == pytest.approx(1 / 3)
     assert summary["timeout_rate"] == pytest.approx(1 / 3)
     assert summary["mean_steps_to_gate"] == summary["p95_steps_to_gate"] == 34
+
+
+def test_steps_compared_on_the_starts_both_pass_only():
+    from shiprl.rollout import RolloutResult, steps_on_common_successes
+
+    def result(outcomes, steps):
+        n = len(steps)
+        return RolloutResult(np.zeros((n, 4)), np.array(outcomes), np.array(steps),
+                             np.zeros(n))
+
+    mine = result(["passed", "passed", "timed_out", "passed"], [100, 200, 5000, 10])
+    other = result(["passed", "passed", "passed", "out_of_bounds"], [150, 250, 300, 40])
+    # Starts 0 and 1 only: (100 + 200) / 2 = 150 against (150 + 250) / 2 = 200.
+    assert steps_on_common_successes(mine, other) == {
+        "common_successes": 2, "mean_steps": 150.0, "other_mean_steps": 200.0, "ratio": 0.75}
+    none = steps_on_common_successes(result(["timed_out"], [9]), result(["passed"], [9]))
+    assert none["common_successes"] == 0 and math.isnan(none["ratio"])
+    with pytest.raises(ValueError, match="differ in length"):
+        steps_on_common_successes(mine, result(["passed"], [1]))
 
 
 def test_starts_csv_round_trips(tmp_path):
@@ -131,8 +151,13 @@ def test_run_folder_is_reported_next_to_the_baselines(tmp_path):
     out = tmp_path / "out"
     summaries = ev.evaluate_policy(str(run), starts="random", num_starts=200, output_dir=out)
     assert list(summaries) == ["policy", "pursuit", "random"]
-    same = {k: v for k, v in summaries["policy"].items() if k != "source"}
+    same = {k: v for k, v in summaries["policy"].items() if k not in ("source", "steps_vs")}
     assert same == {k: v for k, v in summaries["pursuit"].items() if k != "source"}
+    # The policy is the pursuit itself: on the starts both pass, the same steps (1.0x).
+    vs_pursuit = summaries["policy"]["steps_vs"]["pursuit"]
+    assert vs_pursuit["common_successes"] == round(200 * summaries["pursuit"]["success_rate"])
+    assert vs_pursuit["ratio"] == 1.0
+    assert vs_pursuit["mean_steps"] == summaries["pursuit"]["mean_steps_to_gate"]
     assert summaries["random"]["success_rate"] < summaries["policy"]["success_rate"]
     record = json.loads((out / "evaluation.json").read_text())
     assert record["results"]["policy"]["source"] == str(run / "policy.pt")
@@ -176,6 +201,7 @@ def test_cli_writes_files_and_prints_a_table(tmp_path):
     table = done.stdout.splitlines()
     assert table[0].split()[:3] == ["controller", "episodes", "success"]
     assert [line.split()[0] for line in table[2:5]] == ["policy", "pursuit", "random"]
+    assert "policy vs pursuit on the" in done.stdout and "(1.000x)" in done.stdout
     assert {p.name for p in out.iterdir()} >= {"evaluation.json", "evaluation_policy.csv"}
 
 

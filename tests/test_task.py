@@ -108,6 +108,31 @@ def test_track_reward_in_both_envs():
         np.testing.assert_allclose(gym_obs[:3], nxt["observation"][0, :3].numpy(), atol=1e-5)
 
 
+def test_span_reward_in_both_envs_on_the_slalom():
+    """On a course, ``kind="span"`` is paid towards the target gate's ends in both
+    environments: computed here from the state after the step."""
+    span = RewardParams(kind="span")
+    start = [350.0, 100.0, -0.3, 0.0]  # right of the first gate, (300, 150)-(300, 250)
+    env = ShipSteeringEnv(1, params=SLALOM, reward=span)
+    td = env.reset_to(torch.tensor([start]))
+    gym_env = ShipSteeringGymEnv(params=SLALOM, reward=span)
+    gym_env.reset(options={"state": start})
+    rewards = []
+    for action in [0.0] + [-0.26] * 12:  # turning left, into the span
+        nxt, td = _step_env(env, td, action)
+        _, gym_reward, *_ = gym_env.step([action])
+        x, y, theta = (float(v) for v in nxt["observation"][0, :3])
+        to_a = math.remainder(math.atan2(300 - x, 150 - y) - theta, 2 * math.pi)
+        to_b = math.remainder(math.atan2(300 - x, 250 - y) - theta, 2 * math.pi)
+        inside = to_a * to_b <= 0 and abs(to_a) + abs(to_b) <= math.pi
+        angle = 0.0 if inside else min(abs(to_a), abs(to_b))
+        expected = math.exp(-(angle / math.pi) ** 2)
+        assert float(nxt["reward"][0, 0]) == pytest.approx(expected, abs=1e-5)
+        assert gym_reward == pytest.approx(expected, abs=1e-5)
+        rewards.append(expected)
+    assert rewards[0] < 1.0 and rewards[-1] == 1.0  # from outside the span to inside it
+
+
 def test_current_episode_golden_both_envs():
     raw = _golden("current_episode.csv")
     current = _current_episode_start(raw)

@@ -44,6 +44,7 @@ __all__ = [
     "gate_bearing_error",
     "paper_reward",
     "track_reward",
+    "span_reward",
     "transition",
 ]
 
@@ -233,6 +234,7 @@ class StepResult(NamedTuple):
     paper_reward: torch.Tensor  # [...] equation (2) on the state after the step
     ground_velocity: torch.Tensor | None = None  # [..., 2] displacement / D, with a current
     track_reward: torch.Tensor | None = None  # [...] equation (2) on the ground track (current)
+    span_reward: torch.Tensor | None = None  # [...] equation (2) towards the gate's span, if asked
 
 
 def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
@@ -356,6 +358,33 @@ def track_reward(state: torch.Tensor, current: torch.Tensor, params: ShipParams,
     return torch.exp(-((angle / math.pi) ** 2))
 
 
+def span_reward(state: torch.Tensor, params: ShipParams, current: torch.Tensor | None = None,
+                gate: torch.Tensor | None = None) -> torch.Tensor:
+    """Equation (2) towards the gate's span: exp(-(angle / pi)^2), where the angle is 0 while
+    the ground track (the heading without a current; see :func:`track_reward`) points between
+    the gate's two ends, and otherwise the angle to the nearer end. The paper's angle is to
+    the gate centre, so its best policy is the centre pursuit; this one pays as much for any
+    line through the gate, so the shorter lines past a gate's near end (and on to the next
+    gate of a course) are not penalised."""
+    if gate is None:
+        (ax, ay), (bx, by) = params.gate_start, params.gate_end
+    else:
+        ax, ay, bx, by = gate[..., 0], gate[..., 1], gate[..., 2], gate[..., 3]
+    x, y = state[..., 0], state[..., 1]
+    if current is None:
+        track = state[..., 2]
+    else:
+        ground = ground_velocity(state[..., 2], current, params)
+        track = torch.atan2(ground[..., 0], ground[..., 1])
+    to_a = wrap_angle(torch.atan2(ax - x, ay - y) - track)
+    to_b = wrap_angle(torch.atan2(bx - x, by - y) - track)
+    # The segment subtends less than pi from any point off it: the track is inside its span
+    # when the two ends lie on either side of it, less than pi apart.
+    inside = (to_a * to_b <= 0) & (to_a.abs() + to_b.abs() <= math.pi)
+    angle = torch.where(inside, torch.zeros_like(to_a), torch.minimum(to_a.abs(), to_b.abs()))
+    return torch.exp(-((angle / math.pi) ** 2))
+
+
 def paper_reward(state: torch.Tensor, params: ShipParams,
                  gate: torch.Tensor | None = None) -> torch.Tensor:
     """Equation (2): exp(-(angle / pi)^2) on the given (post-step) state; in [e^-1, 1]."""
@@ -369,6 +398,7 @@ def transition(
     current: torch.Tensor | None = None,
     gate: torch.Tensor | None = None,
     check_action: bool = True,
+    span: bool = False,
 ) -> StepResult:
     """Advance ships one step: clip the action, integrate, detect the gate and the walls.
 
@@ -381,6 +411,7 @@ def transition(
             gate of ``params``); the reward is taken towards its centre.
         check_action: refuse a non-finite action (a host synchronisation on every step; a
             caller may check whole batches instead and pass False).
+        span: also compute :func:`span_reward` (``StepResult.span_reward``; otherwise None).
     """
     rate = clip_action(action, params, check_action)
     if rate.shape == state.shape[:-1] + (1,):
@@ -396,5 +427,6 @@ def transition(
     if current is not None:  # displacement / D, written as the velocity it integrates
         ground = ground_velocity(state[..., 2], current, params)
         track = track_reward(next_state, current, params, gate)
+    spanned = span_reward(next_state, params, current, gate) if span else None
     return StepResult(next_state, gate_passed, out_of_bounds,
-                      paper_reward(next_state, params, gate), ground, track)
+                      paper_reward(next_state, params, gate), ground, track, spanned)

@@ -13,6 +13,10 @@ Two forms of the task are offered:
   the same as ``"paper"`` without a current. Under a current the paper's reward pays for
   heading pursuit, which the current carries past the gate; this one pays for holding a
   ground track at the gate.
+- ``"span"``: as ``"track"``, with the angle 0 while the ground track points anywhere
+  between the gate's ends, else the angle to the nearer end
+  (:func:`shiprl.envs.dynamics.span_reward`). The centre's angle makes the centre pursuit
+  the best policy; on a course the shorter lines past the gates' near ends earn as much.
 - ``"time"``: -1 per step, 0 on the step that passes the gate, and minus ``failure_penalty``
   on leaving the field; the return is minus the time to the gate.
 """
@@ -26,12 +30,12 @@ import torch
 
 from shiprl.envs.dynamics import StepResult
 
-REWARD_KINDS = ("paper", "track", "time")
+REWARD_KINDS = ("paper", "track", "span", "time")
 
 
 @dataclass(frozen=True)
 class RewardParams:
-    kind: str = "paper"  # "paper" (equation 2 + terminal terms), "track" or "time" (-1 per step)
+    kind: str = "paper"  # "paper" (equation 2 + terms), "track", "span" or "time" (-1 a step)
     success_bonus: float = 100.0  # added on the step that passes the gate
     failure_penalty: float = 0.0  # subtracted on the step that leaves the field
 
@@ -54,6 +58,10 @@ def step_reward(result: StepResult, params: RewardParams) -> torch.Tensor:
         base = result.paper_reward
     elif params.kind == "track":
         base = result.paper_reward if result.track_reward is None else result.track_reward
+    elif params.kind == "span":
+        if result.span_reward is None:
+            raise ValueError("reward kind='span' needs the step computed with span=True")
+        base = result.span_reward
     else:
         base = passed - 1.0  # -1 a step, 0 on the step that reaches the gate
     return base + params.success_bonus * passed - params.failure_penalty * failed

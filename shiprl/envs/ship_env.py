@@ -125,7 +125,7 @@ class ShipSteeringEnv(EnvBase):
         num_ships: batch size N (1 to 2**24).
         init: "fixed" or "random" start states.
         params: physical/task constants (:class:`ShipParams`), paper values by default.
-        reward: :class:`RewardParams` (kind "paper", "track" or "time", success bonus,
+        reward: :class:`RewardParams` (kind "paper", "track", "span" or "time", success bonus,
             failure penalty).
         seed: seed of the environment's own ``torch.Generator`` (random starts).
         device, dtype: where and in which float type ships are simulated (float32 default).
@@ -309,7 +309,7 @@ class ShipSteeringEnv(EnvBase):
         course = tensordict.get("course") if p.has_course else None
         passed = tensordict.get("gates_passed").squeeze(-1) if p.has_course else None
         stepped = self._course_step(state, action, p, current, course, passed,
-                                    self.check_actions)
+                                    self.check_actions, self.reward_params.kind == "span")
         result = stepped.result
         steps = tensordict.get("step_count") + 1
         success = stepped.success.unsqueeze(-1)
