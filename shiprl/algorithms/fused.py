@@ -77,6 +77,12 @@ def _critic(features: torch.Tensor, action: torch.Tensor, w: list[torch.Tensor],
     return F.linear(h, w[4], w[5])
 
 
+def _transitions(batch: TensorDictBase):
+    """The replay batch's observation, action, reward and termination flag."""
+    return (batch.get("observation"), batch.get("action"), batch.get(("next", "reward")),
+            batch.get(("next", "terminated")))
+
+
 class FusedDDPGLosses:
     """``losses(batch)`` -> the TensorDict ``DDPGLoss`` returns (``loss_actor``,
     ``loss_value``, ``pred_value``, ``target_value``, their maxima and ``td_error``).
@@ -106,9 +112,7 @@ class FusedDDPGLosses:
 
     def __call__(self, batch: TensorDictBase) -> TensorDict:
         m = self.max_rate
-        state, action = batch.get("observation"), batch.get("action")
-        reward = batch.get(("next", "reward"))
-        terminated = batch.get(("next", "terminated"))
+        state, action, reward, terminated = _transitions(batch)
         f_actor, f_critic = self._features(state)
         with torch.no_grad():
             next_actor, next_critic = self._features(batch.get(("next", "observation")))
@@ -206,9 +210,7 @@ class FusedTD3Losses(FusedDDPGLosses):
 
     def __call__(self, batch: TensorDictBase) -> TensorDict:
         m = self.max_rate
-        state, action = batch.get("observation"), batch.get("action")
-        reward = batch.get(("next", "reward"))
-        terminated = batch.get(("next", "terminated"))
+        state, action, reward, terminated = _transitions(batch)
         f_actor, f_critic = self._features(state)
         pre = _actor_preactivation(f_actor, self.actor)
         mu = m * torch.tanh(pre)
@@ -283,9 +285,7 @@ class FusedSACLosses(FusedDDPGLosses):
 
     def __call__(self, batch: TensorDictBase) -> TensorDict:
         m = self.max_rate
-        state, action = batch.get("observation"), batch.get("action")
-        reward = batch.get(("next", "reward"))
-        terminated = batch.get(("next", "terminated"))
+        state, action, reward, terminated = _transitions(batch)
         alpha = self.loss._alpha  # exp(log_alpha), detached (and clamped as SACLoss does)
         with torch.no_grad():  # SACLoss draws the next actions' noise first
             next_actor, next_critic = self._features(batch.get(("next", "observation")))
