@@ -31,7 +31,7 @@ env:
     max_rate: 0.2617993877991494  # bound on the desired turning rate |r|, rad/s (15 deg/s)
     max_steps: 5000          # time limit in steps per gate of the course (a truncation, values bootstrap)
   reward:
-    kind: paper              # "paper": exp(-(angle/pi)^2) per step, angle of the heading to the gate; "track": of the ground track (differs under a current); "span": 0 anywhere between the gate's ends; "time": -1 per step
+    kind: paper              # "paper": exp(-(angle/pi)^2) per step, angle of the heading to the gate; "track": of the ground track (differs under a current); "span": 0 anywhere between the gate's ends; "progress": distance gained to the gate, in full-speed steps; "time": -1 per step
     success_bonus: 100.0     # added when a (course's) gate is passed; 1/(1-gamma) beats circling forever
     failure_penalty: 0.0     # subtracted when the ship leaves the field
   current:                   # a water current drawn per episode (SPEC.md, "Beyond the paper"); set by the task group

@@ -13,10 +13,12 @@ from shiprl.envs.dynamics import (
     StepResult,
     clip_action,
     crosses_segment,
+    distance_to_gate,
     euler_step,
     gate_bearing_error,
     outside_field,
     paper_reward,
+    progress_reward,
     span_reward,
     track_reward,
     transition,
@@ -371,12 +373,41 @@ def test_span_reward_is_one_anywhere_between_the_gate_ends():
 
 def test_step_reward_span_kind_needs_the_span_computed():
     state = torch.tensor([[860.0, 800.0, 0.5, 0.0]])
-    stepped = transition(state, torch.zeros(1, 1), P, span=True)
+    stepped = transition(state, torch.zeros(1, 1), P, shaped="span")
     torch.testing.assert_close(step_reward(stepped, RewardParams(kind="span")),
                                span_reward(stepped.next_state, P))
-    assert transition(state, torch.zeros(1, 1), P).span_reward is None  # not paid for
-    with pytest.raises(ValueError, match="span=True"):
+    assert transition(state, torch.zeros(1, 1), P).shaped_reward is None  # not paid for
+    with pytest.raises(ValueError, match="shaped='span'"):
         step_reward(transition(state, torch.zeros(1, 1), P), RewardParams(kind="span"))
+
+
+def test_progress_reward_is_the_distance_gained_to_the_gate_segment():
+    # The paper's gate (850, 900)-(950, 900): from (900, 800) the nearest point is (900, 900),
+    # 100 m; from (700, 800) it is the end (850, 900), hypot(150, 100) m; from (1000, 1000),
+    # the end (950, 900).
+    points = torch.tensor([[900.0, 800.0], [700.0, 800.0], [1000.0, 1000.0]], dtype=torch.float64)
+    torch.testing.assert_close(distance_to_gate(points, P), torch.tensor(
+        [100.0, math.hypot(150.0, 100.0), math.hypot(50.0, 100.0)], dtype=torch.float64))
+    # Straight north under the centre: one step at full speed, 0.6 m closer, reward 1.
+    state = torch.tensor([[900.0, 800.0, 0.0, 0.0]], dtype=torch.float64)
+    stepped = transition(state, torch.zeros(1, 1, dtype=torch.float64), P, shaped="progress")
+    assert float(stepped.shaped_reward[0]) == pytest.approx(1.0)
+    torch.testing.assert_close(stepped.shaped_reward,
+                               progress_reward(state, stepped.next_state, P))
+    torch.testing.assert_close(step_reward(stepped, RewardParams(kind="progress")),
+                               stepped.shaped_reward)
+    # Heading east there, along the gate: the distance barely changes (second order).
+    east = torch.tensor([[900.0, 800.0, math.pi / 2, 0.0]], dtype=torch.float64)
+    moved = transition(east, torch.zeros(1, 1, dtype=torch.float64), P, shaped="progress")
+    assert abs(float(moved.shaped_reward[0])) < 1e-2
+    # Heading south, away: -1. A course's gate is given per ship.
+    south = torch.tensor([[900.0, 800.0, math.pi, 0.0]], dtype=torch.float64)
+    gate = torch.tensor([[850.0, 900.0, 950.0, 900.0]], dtype=torch.float64)
+    away = transition(south, torch.zeros(1, 1, dtype=torch.float64), P, None, gate,
+                      shaped="progress")
+    assert float(away.shaped_reward[0]) == pytest.approx(-1.0)
+    with pytest.raises(ValueError, match="shaped='bogus'"):
+        transition(state, torch.zeros(1, 1, dtype=torch.float64), P, shaped="bogus")
 
 
 def test_default_reward_is_paper_with_bonus_100():

@@ -133,6 +133,31 @@ def test_span_reward_in_both_envs_on_the_slalom():
     assert rewards[0] < 1.0 and rewards[-1] == 1.0  # from outside the span to inside it
 
 
+def test_progress_reward_in_both_envs_on_the_slalom():
+    """``kind="progress"`` pays the step's gain in distance to the target gate's nearest
+    point, in steps at full speed, in both environments: computed here from the states."""
+    progress = RewardParams(kind="progress")
+    start = [350.0, 100.0, -0.3, 0.0]  # the first gate is (300, 150)-(300, 250)
+    env = ShipSteeringEnv(1, params=SLALOM, reward=progress)
+    td = env.reset_to(torch.tensor([start]))
+    gym_env = ShipSteeringGymEnv(params=SLALOM, reward=progress)
+    gym_env.reset(options={"state": start})
+
+    def distance(x, y):  # to (300, 150), the gate's nearest point while y < 150
+        return math.hypot(x - 300.0, y - max(150.0, min(250.0, y)))
+
+    before = distance(*start[:2])
+    for action in (0.0, 0.26, -0.26):
+        nxt, td = _step_env(env, td, action)
+        _, gym_reward, *_ = gym_env.step([action])
+        x, y = (float(v) for v in nxt["observation"][0, :2])
+        expected = (before - distance(x, y)) / (3.0 * 0.2)
+        assert 0.5 < expected <= 1.0  # heading roughly at the near end
+        assert float(nxt["reward"][0, 0]) == pytest.approx(expected, abs=1e-3)
+        assert gym_reward == pytest.approx(expected, abs=1e-3)
+        before = distance(x, y)
+
+
 def test_current_episode_golden_both_envs():
     raw = _golden("current_episode.csv")
     current = _current_episode_start(raw)

@@ -45,6 +45,8 @@ __all__ = [
     "paper_reward",
     "track_reward",
     "span_reward",
+    "progress_reward",
+    "SHAPED_REWARDS",
     "transition",
 ]
 
@@ -234,7 +236,7 @@ class StepResult(NamedTuple):
     paper_reward: torch.Tensor  # [...] equation (2) on the state after the step
     ground_velocity: torch.Tensor | None = None  # [..., 2] displacement / D, with a current
     track_reward: torch.Tensor | None = None  # [...] equation (2) on the ground track (current)
-    span_reward: torch.Tensor | None = None  # [...] equation (2) towards the gate's span, if asked
+    shaped_reward: torch.Tensor | None = None  # [...] the reward of ``shaped`` (span, progress)
 
 
 def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
@@ -366,10 +368,7 @@ def span_reward(state: torch.Tensor, params: ShipParams, current: torch.Tensor |
     the gate centre, so its best policy is the centre pursuit; this one pays as much for any
     line through the gate, so the shorter lines past a gate's near end (and on to the next
     gate of a course) are not penalised."""
-    if gate is None:
-        (ax, ay), (bx, by) = params.gate_start, params.gate_end
-    else:
-        ax, ay, bx, by = gate[..., 0], gate[..., 1], gate[..., 2], gate[..., 3]
+    ax, ay, bx, by = _gate_ends(params, gate)
     x, y = state[..., 0], state[..., 1]
     if current is None:
         track = state[..., 2]
@@ -385,6 +384,40 @@ def span_reward(state: torch.Tensor, params: ShipParams, current: torch.Tensor |
     return torch.exp(-((angle / math.pi) ** 2))
 
 
+def _gate_ends(params: ShipParams, gate: torch.Tensor | None):
+    if gate is None:
+        (ax, ay), (bx, by) = params.gate_start, params.gate_end
+        return ax, ay, bx, by
+    return gate[..., 0], gate[..., 1], gate[..., 2], gate[..., 3]
+
+
+def distance_to_gate(position: torch.Tensor, params: ShipParams,
+                     gate: torch.Tensor | None = None) -> torch.Tensor:
+    """Distance in m from each position [..., 2] to the nearest point of the (target) gate
+    segment."""
+    ax, ay, bx, by = _gate_ends(params, gate)
+    ex, ey = bx - ax, by - ay
+    px, py = position[..., 0] - ax, position[..., 1] - ay
+    along = ((px * ex + py * ey) / (ex * ex + ey * ey)).clamp(0.0, 1.0)
+    return torch.hypot(px - along * ex, py - along * ey)
+
+
+def progress_reward(state: torch.Tensor, next_state: torch.Tensor, params: ShipParams,
+                    gate: torch.Tensor | None = None) -> torch.Tensor:
+    """The step's progress towards the (target) gate, in units of a step at full speed:
+    (d before - d after) / (V D), with d the distance to the gate segment's nearest point.
+    It is 1 when sailing straight at that point and sums over an episode to the distance
+    covered, whatever the path (no reward for circling); discounting makes early progress
+    worth more, so the best policy heads for the nearest point of the gate, a shorter line
+    than the centre's."""
+    before = distance_to_gate(state[..., :2], params, gate)
+    after = distance_to_gate(next_state[..., :2], params, gate)
+    return (before - after) / (params.speed * params.dt)
+
+
+SHAPED_REWARDS = ("span", "progress")  # rewards computed only when a step asks for them
+
+
 def paper_reward(state: torch.Tensor, params: ShipParams,
                  gate: torch.Tensor | None = None) -> torch.Tensor:
     """Equation (2): exp(-(angle / pi)^2) on the given (post-step) state; in [e^-1, 1]."""
@@ -398,7 +431,7 @@ def transition(
     current: torch.Tensor | None = None,
     gate: torch.Tensor | None = None,
     check_action: bool = True,
-    span: bool = False,
+    shaped: str | None = None,
 ) -> StepResult:
     """Advance ships one step: clip the action, integrate, detect the gate and the walls.
 
@@ -411,7 +444,9 @@ def transition(
             gate of ``params``); the reward is taken towards its centre.
         check_action: refuse a non-finite action (a host synchronisation on every step; a
             caller may check whole batches instead and pass False).
-        span: also compute :func:`span_reward` (``StepResult.span_reward``; otherwise None).
+        shaped: also compute the reward of this kind, "span" (:func:`span_reward`) or
+            "progress" (:func:`progress_reward`), as ``StepResult.shaped_reward`` (None
+            otherwise: the step does not pay for a reward nobody asked for).
     """
     rate = clip_action(action, params, check_action)
     if rate.shape == state.shape[:-1] + (1,):
@@ -427,6 +462,14 @@ def transition(
     if current is not None:  # displacement / D, written as the velocity it integrates
         ground = ground_velocity(state[..., 2], current, params)
         track = track_reward(next_state, current, params, gate)
-    spanned = span_reward(next_state, params, current, gate) if span else None
+    if shaped is None:
+        extra = None
+    elif shaped == "span":
+        extra = span_reward(next_state, params, current, gate)
+    elif shaped == "progress":
+        extra = progress_reward(state, next_state, params, gate)
+    else:
+        raise ValueError(f"shaped={shaped!r} is invalid: expected None or one of "
+                         f"{SHAPED_REWARDS}")
     return StepResult(next_state, gate_passed, out_of_bounds,
-                      paper_reward(next_state, params, gate), ground, track, spanned)
+                      paper_reward(next_state, params, gate), ground, track, extra)

@@ -137,7 +137,7 @@ class ShipSteeringGymEnv(gym.Env):
     def step(self, action):
         action = torch.as_tensor(np.asarray(action, dtype=np.float32).reshape(1, 1))
         stepped = course_step(self._state, action, self.params, self._current, self._course,
-                              self._passed, span=self.reward_params.kind == "span")
+                              self._passed, shaped=self.reward_params.shaped)
         result = stepped.result
         reward = float(step_reward(result, self.reward_params)[0])
         self._state = result.next_state

@@ -17,6 +17,10 @@ Two forms of the task are offered:
   between the gate's ends, else the angle to the nearer end
   (:func:`shiprl.envs.dynamics.span_reward`). The centre's angle makes the centre pursuit
   the best policy; on a course the shorter lines past the gates' near ends earn as much.
+- ``"progress"``: the step's progress towards the gate segment's nearest point, in steps at
+  full speed (:func:`shiprl.envs.dynamics.progress_reward`), with the same terminal terms:
+  1 when sailing straight at that point, and summing over an episode to the distance
+  covered whatever the path.
 - ``"time"``: -1 per step, 0 on the step that passes the gate, and minus ``failure_penalty``
   on leaving the field; the return is minus the time to the gate.
 """
@@ -28,16 +32,21 @@ from dataclasses import dataclass
 
 import torch
 
-from shiprl.envs.dynamics import StepResult
+from shiprl.envs.dynamics import SHAPED_REWARDS, StepResult
 
-REWARD_KINDS = ("paper", "track", "span", "time")
+REWARD_KINDS = ("paper", "track", "span", "progress", "time")
 
 
 @dataclass(frozen=True)
 class RewardParams:
-    kind: str = "paper"  # "paper" (equation 2 + terms), "track", "span" or "time" (-1 a step)
+    kind: str = "paper"  # paper | track | span | progress | time (module docstring)
     success_bonus: float = 100.0  # added on the step that passes the gate
     failure_penalty: float = 0.0  # subtracted on the step that leaves the field
+
+    @property
+    def shaped(self) -> str | None:
+        """The kind a step must compute besides the paper's reward (None: none)."""
+        return self.kind if self.kind in SHAPED_REWARDS else None
 
     def __post_init__(self) -> None:
         if self.kind not in REWARD_KINDS:
@@ -58,10 +67,11 @@ def step_reward(result: StepResult, params: RewardParams) -> torch.Tensor:
         base = result.paper_reward
     elif params.kind == "track":
         base = result.paper_reward if result.track_reward is None else result.track_reward
-    elif params.kind == "span":
-        if result.span_reward is None:
-            raise ValueError("reward kind='span' needs the step computed with span=True")
-        base = result.span_reward
+    elif params.kind in SHAPED_REWARDS:
+        if result.shaped_reward is None:
+            raise ValueError(f"reward kind={params.kind!r} needs the step computed with "
+                             f"shaped={params.kind!r}")
+        base = result.shaped_reward
     else:
         base = passed - 1.0  # -1 a step, 0 on the step that reaches the gate
     return base + params.success_bonus * passed - params.failure_penalty * failed

@@ -309,7 +309,7 @@ class ShipSteeringEnv(EnvBase):
         course = tensordict.get("course") if p.has_course else None
         passed = tensordict.get("gates_passed").squeeze(-1) if p.has_course else None
         stepped = self._course_step(state, action, p, current, course, passed,
-                                    self.check_actions, self.reward_params.kind == "span")
+                                    self.check_actions, self.reward_params.shaped)
         result = stepped.result
         steps = tensordict.get("step_count") + 1
         success = stepped.success.unsqueeze(-1)

@@ -134,17 +134,17 @@ class CourseStep(NamedTuple):
 def course_step(state: torch.Tensor, action: torch.Tensor, params: ShipParams,
                 current: torch.Tensor | None = None, course: torch.Tensor | None = None,
                 target: torch.Tensor | None = None, check_action: bool = True,
-                span: bool = False) -> CourseStep:
+                shaped: str | None = None) -> CourseStep:
     """Advance ships one step of the task. Only the target gate counts: crossing it advances
     the target (and pays the success bonus); crossing any other gate does nothing.
-    ``check_action``, ``span``: as in :func:`shiprl.envs.dynamics.transition`."""
+    ``check_action``, ``shaped``: as in :func:`shiprl.envs.dynamics.transition`."""
     if not params.has_course:
         result = transition(state, action, params, current, check_action=check_action,
-                            span=span)
+                            shaped=shaped)
         return CourseStep(result, None, result.gate_passed, result.out_of_bounds)
     gate, _ = target_gates(course, target)
     result = transition(state, action, params, current, gate, check_action=check_action,
-                        span=span)
+                        shaped=shaped)
     success = result.gate_passed & (target >= course.shape[1] - 1)
     out = outside_field(result.next_state[..., :2], params) & ~success
     result = result._replace(out_of_bounds=out)
