@@ -517,6 +517,9 @@ def _run(cfg) -> None:
         sys.exit(2)
     print(format_table(summaries))
     for label, cmp in summaries[next(iter(summaries))].get("steps_vs", {}).items():
+        if not cmp["common_successes"]:
+            print(f"policy vs {label}: no start passed by both")
+            continue
         print(f"policy vs {label} on the {cmp['common_successes']} starts both pass: mean steps "
               f"{cmp['mean_steps']:.1f} vs {cmp['other_mean_steps']:.1f} ({cmp['ratio']:.3f}x)")
     print(f"written to {Path(cfg.output_dir).resolve()}")
