@@ -511,13 +511,23 @@ def test_naf_bounds_mu_by_default_on_the_current_and_slalom_only(overrides, mu_b
 
 
 @pytest.mark.parametrize(("overrides", "kind"),
-                         [([], "paper"), (["task=current"], "track"), (["task=slalom"], "paper"),
+                         [([], "paper"), (["task=current"], "track"), (["task=slalom"], "progress"),
+                          (["task=random_course"], "paper"),
                           (["task=current", "env.reward.kind=paper"], "paper"),
                           (["task=current", "algo=td3"], "track")])
-def test_the_current_task_pays_the_ground_track(overrides, kind):
+def test_each_task_composes_its_reward(overrides, kind):
     from shiprl.configs import compose_config
 
     assert compose_config(overrides).env.reward.kind == kind
+
+
+def test_the_slalom_trains_its_whole_budget():
+    from shiprl.configs import compose_config
+
+    assert compose_config(["task=slalom"]).trainer.early_stop.target_success is None
+    assert compose_config(["task=gate"]).trainer.early_stop.target_success == 0.97
+    assert compose_config(["task=slalom", "trainer.early_stop.target_success=0.97"]
+                          ).trainer.early_stop.target_success == 0.97
 
 
 def test_the_learner_task_settings_leave_the_other_learners_alone():
