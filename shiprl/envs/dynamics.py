@@ -354,10 +354,18 @@ def track_reward(state: torch.Tensor, current: torch.Tensor, params: ShipParams,
     V (sin theta, cos theta) + c. Under a current, pointing the heading at the gate (what
     the paper's reward pays for) lets the water carry the ship past it; pointing the ground
     track at it is the course-over-ground pursuit. Without a current it is the paper's."""
-    bearing = _gate_bearing(state, params, gate)
-    ground = ground_velocity(state[..., 2], current, params)
-    angle = wrap_angle(bearing - torch.atan2(ground[..., 0], ground[..., 1]))
+    angle = wrap_angle(_gate_bearing(state, params, gate) - _track_angle(state, current, params))
     return torch.exp(-((angle / math.pi) ** 2))
+
+
+def _track_angle(state: torch.Tensor, current: torch.Tensor | None,
+                 params: ShipParams) -> torch.Tensor:
+    """The direction of the velocity over ground at the state's heading, measured like the
+    heading; the heading itself without a current."""
+    if current is None:
+        return state[..., 2]
+    ground = ground_velocity(state[..., 2], current, params)
+    return torch.atan2(ground[..., 0], ground[..., 1])
 
 
 def span_reward(state: torch.Tensor, params: ShipParams, current: torch.Tensor | None = None,
@@ -370,11 +378,7 @@ def span_reward(state: torch.Tensor, params: ShipParams, current: torch.Tensor |
     gate of a course) are not penalised."""
     ax, ay, bx, by = _gate_ends(params, gate)
     x, y = state[..., 0], state[..., 1]
-    if current is None:
-        track = state[..., 2]
-    else:
-        ground = ground_velocity(state[..., 2], current, params)
-        track = torch.atan2(ground[..., 0], ground[..., 1])
+    track = _track_angle(state, current, params)
     to_a = wrap_angle(torch.atan2(ax - x, ay - y) - track)
     to_b = wrap_angle(torch.atan2(bx - x, by - y) - track)
     # The segment subtends less than pi from any point off it: the track is inside its span

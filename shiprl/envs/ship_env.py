@@ -125,8 +125,8 @@ class ShipSteeringEnv(EnvBase):
         num_ships: batch size N (1 to 2**24).
         init: "fixed" or "random" start states.
         params: physical/task constants (:class:`ShipParams`), paper values by default.
-        reward: :class:`RewardParams` (kind "paper", "track", "span" or "time", success bonus,
-            failure penalty).
+        reward: :class:`RewardParams` (kind "paper", "track", "span", "progress" or "time",
+            success bonus, failure penalty).
         seed: seed of the environment's own ``torch.Generator`` (random starts).
         device, dtype: where and in which float type ships are simulated (float32 default).
         check_actions: refuse a non-finite action on every step (one host synchronisation
