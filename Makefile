@@ -35,11 +35,16 @@ $(TEST_STAMP): pyproject.toml $(STAMP)
 		"torch==$$($(BIN)/python -c 'import torch; print(torch.__version__)')"
 	touch $(TEST_STAMP)
 
+# The suite runs on PYTEST_WORKERS processes (pytest-xdist; 0 = in this process), each test
+# handed to the next idle worker, so the long learning tests run beside the rest.
+PYTEST_WORKERS ?= 2
+PYTEST_XDIST   := -n $(PYTEST_WORKERS) --dist worksteal
+
 test: $(TEST_STAMP)  ## the whole suite, learning tests and the optional integrations included
-	$(BIN)/python -m pytest $(ARGS)
+	$(BIN)/python -m pytest $(PYTEST_XDIST) $(ARGS)
 
 test-fast: install  ## the suite without the slow learning tests
-	$(BIN)/python -m pytest -m "not slow" $(ARGS)
+	$(BIN)/python -m pytest $(PYTEST_XDIST) -m "not slow" $(ARGS)
 
 # The oldest releases pyproject.toml admits: every direct dependency pinned at its floor
 # (tools/lowest_constraints.py), in a virtual environment of its own, then the fast suite.
@@ -50,7 +55,7 @@ test-lowest:  ## the fast suite against the lowest declared dependency versions
 	$(LOWEST_VENV)/bin/python tools/lowest_constraints.py pyproject.toml dev > $(LOWEST_VENV)/constraints.txt
 	$(LOWEST_VENV)/bin/python -m pip install --quiet -c $(LOWEST_VENV)/constraints.txt -e ".[dev]"
 	$(LOWEST_VENV)/bin/python -m pip list | grep -iE '^(torch|torchrl|tensordict|gymnasium|hydra|numpy|scipy|matplotlib|tqdm) '
-	$(LOWEST_VENV)/bin/python -m pytest -m "not slow" -p no:cacheprovider $(ARGS)
+	$(LOWEST_VENV)/bin/python -m pytest $(PYTEST_XDIST) -m "not slow" -p no:cacheprovider $(ARGS)
 
 lint: install
 	$(BIN)/ruff check .

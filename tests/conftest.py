@@ -3,15 +3,22 @@
 from __future__ import annotations
 
 import math
+import os
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+# Under pytest-xdist (`make test`) each worker is one of the cores: one torch thread each, as
+# the training jobs run, since two threads per worker would contend for the same two cores.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    torch.set_num_threads(1)
 
 DATA = Path(__file__).resolve().parent / "data"
 POS_TOL = 1e-4  # m, one float32 step against the float64 golden values

@@ -177,7 +177,8 @@ def test_a_sweep_on_a_local_ray_runs_each_job_and_shuts_ray_down(tmp_path):
                         "hydra.launcher.ray.init.num_cpus=2",
                         f"+hydra.launcher.ray.init._temp_dir={temp_dir}",
                         f"hydra.sweep.dir={sweep}", cwd=ROOT,
-                        env={"HOME": str(tmp_path), "RAY_ADDRESS": "127.0.0.1:1"})
+                        env={"HOME": str(tmp_path), "RAY_ADDRESS": "127.0.0.1:1"},
+                        timeout=900)  # 40 s alone; Ray's workers start slowly on a busy machine
         assert result.returncode == 0, result.stderr[-3000:]
         assert "Started a local Ray instance" in result.stdout + result.stderr
         assert_two_finished_jobs(sweep)
