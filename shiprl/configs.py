@@ -106,6 +106,7 @@ class AlgoConfig:
     features: str = "gate"
     clip_grad_norm: float | None = None
     noise: str = "ou"
+    prior: str = "none"
 
 
 @dataclass

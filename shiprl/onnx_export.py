@@ -110,6 +110,7 @@ def rebuilt_policy(policy_path: Path, policy: torch.jit.ScriptModule,
     weights; ``None`` without a config."""
     from shiprl.evaluate import load_run_config
     from shiprl.export import ExportedPolicy
+    from shiprl.residual import greedy_policy
     from shiprl.trainer import make_learner
     from shiprl.validation import ship_params
 
@@ -117,7 +118,9 @@ def rebuilt_policy(policy_path: Path, policy: torch.jit.ScriptModule,
     if cfg is None:
         return None
     params = ship_params(cfg)
-    module = ExportedPolicy(make_learner(cfg, params).greedy, float(policy.max_rate), layout)
+    greedy = greedy_policy(make_learner(cfg, params).greedy, cfg.algo.get("prior", "none"),
+                           params)
+    module = ExportedPolicy(greedy, float(policy.max_rate), layout)
     try:
         module.load_state_dict(policy.state_dict(), strict=True)
     except RuntimeError as err:

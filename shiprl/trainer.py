@@ -45,6 +45,7 @@ from shiprl.hooks import (
     RunClock,
     TargetUpdater,
 )
+from shiprl.residual import PriorAction, greedy_policy, make_prior
 from shiprl.rollout import rollout, success_by_current, summarize
 from shiprl.validation import (
     ConfigError,
@@ -62,7 +63,8 @@ CHECKPOINT_DIR = "checkpoints"
 def make_env(cfg: DictConfig, params: ShipParams, reward: RewardParams,
              device: torch.device | str = "cpu") -> EnvBase:
     """Batched ship environment(s) with the transforms the pipeline needs: InitTracker (the
-    OU noise restarts with each episode) and RewardSum (episode returns). Actions are checked
+    OU noise restarts with each episode), RewardSum (episode returns) and, with
+    ``algo.prior``, PriorAction (the action corrects the prior's). Actions are checked
     once per collected batch (:class:`shiprl.hooks.ActionCheck`), not on every step."""
 
     def one_env() -> ShipSteeringEnv:
@@ -71,7 +73,11 @@ def make_env(cfg: DictConfig, params: ShipParams, reward: RewardParams,
                                compile=cfg.env.compile)
 
     base = one_env() if cfg.env.num_envs == 1 else SerialEnv(cfg.env.num_envs, one_env)
-    env = TransformedEnv(base, Compose(InitTracker(), RewardSum()))
+    transforms = [InitTracker(), RewardSum()]
+    prior = make_prior(cfg.algo.get("prior", "none"), params)
+    if prior is not None:  # the policy's action is a correction to the prior's (residual.py)
+        transforms.append(PriorAction(prior, params.max_rate))
+    env = TransformedEnv(base, Compose(*transforms))
     env.set_seed(cfg.seed)
     return env
 
@@ -186,6 +192,7 @@ def env_generators(env: EnvBase) -> list[torch.Generator]:
 class TrainingGraph:
     trainer: Trainer
     learner: Algorithm
+    greedy: torch.nn.Module  # validated and exported: the learner's greedy (+ algo.prior's)
     recorder: EpisodeRecorder
     evaluator: GreedyEvaluator
     clock: RunClock
@@ -244,15 +251,16 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
     clock = RunClock()
     clock.register(trainer)
     stop = cfg.trainer.early_stop
+    greedy = greedy_policy(learner.greedy, cfg.algo.get("prior", "none"), params)
     evaluator = GreedyEvaluator(
-        learner.greedy, evaluation_starts(cfg, params, "validation"), params, reward,
+        greedy, evaluation_starts(cfg, params, "validation"), params, reward,
         run_dir, cfg.eval.every_frames, recorder, clock, target=cfg.eval.target_success,
         stop_at=stop.target_success, patience=stop.patience,
         seed=evaluation_seed(cfg, "validation"), device=device,
     )
     evaluator.register(trainer)
     RandomStreams(collector, lambda: env_generators(env)).register(trainer)  # last
-    return TrainingGraph(trainer, learner, recorder, evaluator, clock, params, reward)
+    return TrainingGraph(trainer, learner, greedy, recorder, evaluator, clock, params, reward)
 
 
 # --------------------------------------------------------------------------- running
@@ -363,7 +371,7 @@ def _stop_reason(cfg: DictConfig, graph: TrainingGraph) -> str:
 def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
     """Final validation, export of the selected (``policy.pt``) and the last
     (``policy_last.pt``) greedy policy, their test results in summary.json, and figures."""
-    trainer, evaluator, last = graph.trainer, graph.evaluator, graph.learner.greedy
+    trainer, evaluator, last = graph.trainer, graph.evaluator, graph.greedy
     graph.recorder.save_trajectories()
     frames = trainer.collected_frames
     if evaluator.last_frames != frames or evaluator.rows == 0:

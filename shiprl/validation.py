@@ -20,6 +20,7 @@ from shiprl.envs import RewardParams, ShipParams
 from shiprl.envs.dynamics import CourseParams, CurrentParams
 from shiprl.envs.ship_env import INITS
 from shiprl.models import FEATURES
+from shiprl.residual import PRIORS
 
 NOISES = ("ou", "gaussian", "none")
 
@@ -125,6 +126,7 @@ def validate_config(cfg: DictConfig) -> None:
     _check(0 < algo.tau <= 1, "algo.tau", algo.tau, "a number in (0, 1]")
     _check(algo.features in FEATURES, "algo.features", algo.features, f"one of {FEATURES}")
     _check(algo.noise in NOISES, "algo.noise", algo.noise, f"one of {NOISES}")
+    _check(algo.prior in PRIORS, "algo.prior", algo.prior, f"one of {PRIORS}")
     if algo.clip_grad_norm is not None:
         _positive(cfg, "algo.clip_grad_norm")
     algorithm = ALGORITHMS[algo.name]

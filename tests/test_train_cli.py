@@ -152,6 +152,7 @@ def test_multirun_puts_each_job_in_its_own_folder(tmp_path):
         ("algo.lr=-0.001", "algo.lr=-0.001 is invalid"),
         ("algo=td3 algo.actor_lr=-0.001", "algo.actor_lr=-0.001 is invalid"),
         ("algo.mu_bound=0", "algo.mu_bound=0.0 is invalid"),
+        ("algo.prior=random", "algo.prior='random' is invalid"),
         ("algo=ddpg algo.actor_bound=-3", "algo.actor_bound=-3.0 is invalid"),
         ("eval.every_frames=0", "eval.every_frames=0 is invalid"),
         ("replay_buffer.batch_size=20000", "replay_buffer.batch_size=20000 is invalid"),
