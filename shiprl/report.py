@@ -64,8 +64,12 @@ class Job:
     @property
     def key(self) -> tuple[str, str]:
         """(algorithm, starts): the starts named with the task beyond the paper's, e.g.
-        ``random, current 2 m/s`` or ``random, slalom``, so that tasks never mix in a row."""
-        return (str(self.summary["algo"]), str(self.summary["init"]) + task_suffix(self.summary))
+        ``random, current 2 m/s`` or ``random, slalom``, so that tasks never mix in a row; a
+        learner on a prior (``algo.prior``) is ``naf + cog_pursuit``, apart from plain NAF."""
+        algo, prior = str(self.summary["algo"]), self.summary.get("prior", "none")
+        if prior != "none":
+            algo = f"{algo} + {prior}"
+        return (algo, str(self.summary["init"]) + task_suffix(self.summary))
 
 
 def task_suffix(summary: dict) -> str:

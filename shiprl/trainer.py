@@ -387,6 +387,7 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
     final = _test(policy_path, cfg, graph)
     summary = {
         "algo": cfg.algo.name,
+        "prior": cfg.algo.get("prior", "none"),  # the baseline a residual learner corrects
         "init": cfg.env.init,
         "seed": cfg.seed,
         **final,  # policy.pt on the test starts

@@ -154,3 +154,14 @@ def test_jobs_of_other_tasks_get_rows_of_their_own():
     assert paper.key == ("naf", "random")
     assert current.key == ("naf", "random, current 2 m/s")
     assert slalom.key == ("naf", "random, slalom")
+
+
+def test_a_learner_on_a_prior_gets_a_row_apart_from_the_plain_learner():
+    from shiprl.report import Job
+
+    plain = Job(Path("a"), {"algo": "naf", "init": "random", "prior": "none"})
+    older = Job(Path("b"), {"algo": "naf", "init": "random"})  # a summary from before priors
+    residual = Job(Path("c"), {"algo": "naf", "init": "random", "prior": "cog_pursuit",
+                               "task": {"current_max_speed": 2.0, "course": "paper"}})
+    assert plain.key == older.key == ("naf", "random")
+    assert residual.key == ("naf + cog_pursuit", "random, current 2 m/s")

@@ -3,6 +3,7 @@ action plus the learner's, and the exported policy is the prior plus the learned
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
@@ -75,6 +76,7 @@ def test_a_residual_run_exports_the_prior_plus_its_learned_correction(tmp_path):
     run_dir = train(tmp_path, "run", "task=current", "algo=ddpg", "algo.prior=cog_pursuit")
     cfg = OmegaConf.load(run_dir / "config.yaml")
     assert cfg.algo.prior == "cog_pursuit"
+    assert json.loads((run_dir / "summary.json").read_text())["prior"] == "cog_pursuit"
     params = ship_params(cfg)
     exported = torch.jit.load(str(run_dir / "policy_last.pt"))
     # the learned residual, rebuilt from the file's weights
