@@ -11,6 +11,7 @@ defaults:
   - algo: naf                # learner: naf | ddpg | td3 | sac  (conf/algo/*.yaml); NAF is the fastest to a good controller (README, Results)
   - init: random             # start states: fixed | random  (conf/init/*.yaml)
   - optional algo_task: ${algo}_${task}   # a learner's settings for one task, where measured (conf/algo_task/)
+  - optional algo_init: ${algo}_${init}   # a learner's settings for one kind of start, where measured (conf/algo_init/)
 
 seed: 0                      # seeds torch, the environment's start states and the OU noise
 threads: 1                   # torch intra-op threads (1 measured fastest per job on 2 cores)
@@ -111,6 +112,7 @@ hydra:
       algo: ddpg, naf, sac, td3            the learner (conf/algo/)
       init: fixed, random                  the start states (conf/init/)
       algo_task: naf_current, naf_slalom   a learner's settings for one task, loaded by itself
+      algo_init: naf_fixed                 a learner's settings for one kind of start, loaded by itself
       optimizer: adam, adamw, ...          TorchRL's registered optimizer configs
       logger: csv, tensorboard, wandb, ... TorchRL's loggers (the package must be installed)
       hydra/launcher: basic, joblib        run sweep jobs one by one or in parallel

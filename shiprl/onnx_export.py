@@ -110,7 +110,7 @@ def rebuilt_policy(policy_path: Path, policy: torch.jit.ScriptModule,
     weights; ``None`` without a config."""
     from shiprl.evaluate import load_run_config
     from shiprl.export import ExportedPolicy
-    from shiprl.residual import greedy_policy
+    from shiprl.residual import greedy_policy, prior_name
     from shiprl.trainer import make_learner
     from shiprl.validation import ship_params
 
@@ -118,8 +118,7 @@ def rebuilt_policy(policy_path: Path, policy: torch.jit.ScriptModule,
     if cfg is None:
         return None
     params = ship_params(cfg)
-    greedy = greedy_policy(make_learner(cfg, params).greedy, cfg.algo.get("prior", "none"),
-                           params)
+    greedy = greedy_policy(make_learner(cfg, params).greedy, prior_name(cfg.algo), params)
     module = ExportedPolicy(greedy, float(policy.max_rate), layout)
     try:
         module.load_state_dict(policy.state_dict(), strict=True)

@@ -24,6 +24,12 @@ from shiprl.envs.dynamics import ShipParams
 PRIORS = ("none", "pursuit", "cog_pursuit")  # algo.prior: the deterministic baselines
 
 
+def prior_name(algo_cfg) -> str:
+    """The run's ``algo.prior``; "none" for the configs of runs made before the key existed
+    (their run folders stay loadable for evaluation and export)."""
+    return str(algo_cfg.get("prior", "none"))
+
+
 def make_prior(name: str, params: ShipParams) -> nn.Module | None:
     """The baseline controller ``name`` the learner's action is added to (None for "none")."""
     if name not in PRIORS:

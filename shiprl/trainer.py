@@ -45,7 +45,7 @@ from shiprl.hooks import (
     RunClock,
     TargetUpdater,
 )
-from shiprl.residual import PriorAction, greedy_policy, make_prior
+from shiprl.residual import PriorAction, greedy_policy, make_prior, prior_name
 from shiprl.rollout import rollout, success_by_current, summarize
 from shiprl.validation import (
     ConfigError,
@@ -74,7 +74,7 @@ def make_env(cfg: DictConfig, params: ShipParams, reward: RewardParams,
 
     base = one_env() if cfg.env.num_envs == 1 else SerialEnv(cfg.env.num_envs, one_env)
     transforms = [InitTracker(), RewardSum()]
-    prior = make_prior(cfg.algo.get("prior", "none"), params)
+    prior = make_prior(prior_name(cfg.algo), params)
     if prior is not None:  # the policy's action is a correction to the prior's (residual.py)
         transforms.append(PriorAction(prior, params.max_rate))
     env = TransformedEnv(base, Compose(*transforms))
@@ -251,7 +251,7 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
     clock = RunClock()
     clock.register(trainer)
     stop = cfg.trainer.early_stop
-    greedy = greedy_policy(learner.greedy, cfg.algo.get("prior", "none"), params)
+    greedy = greedy_policy(learner.greedy, prior_name(cfg.algo), params)
     evaluator = GreedyEvaluator(
         greedy, evaluation_starts(cfg, params, "validation"), params, reward,
         run_dir, cfg.eval.every_frames, recorder, clock, target=cfg.eval.target_success,
@@ -387,7 +387,7 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
     final = _test(policy_path, cfg, graph)
     summary = {
         "algo": cfg.algo.name,
-        "prior": cfg.algo.get("prior", "none"),  # the baseline a residual learner corrects
+        "prior": prior_name(cfg.algo),  # the baseline a residual learner corrects
         "init": cfg.env.init,
         "seed": cfg.seed,
         **final,  # policy.pt on the test starts

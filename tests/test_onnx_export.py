@@ -143,3 +143,42 @@ def test_the_layout_attribute_of_the_torchscript_file_goes_into_the_metadata(tmp
     assert props["observation_layout"] == "x,y,theta,theta_dot,gate_x"
     x = torch.randn(32, 5)
     torch.testing.assert_close(ort_rates(path, x), torch.jit.load(str(pt))(x), rtol=0, atol=1e-5)
+
+
+def test_a_residual_policy_exports_with_its_prior_inside(tmp_path):
+    """A run on ``algo.prior=cog_pursuit``: the ONNX graph computes prior plus residual, so it
+    follows the baseline where the residual is zero and departs from it where it is not."""
+    from omegaconf import OmegaConf
+
+    from shiprl.baselines import make_baseline
+    from shiprl.configs import compose_config
+    from shiprl.envs.task import observation_layout
+    from shiprl.export import export_policy
+    from shiprl.onnx_export import random_states
+    from shiprl.residual import greedy_policy
+    from shiprl.trainer import make_learner
+    from shiprl.validation import ship_params
+
+    cfg = compose_config(["task=current", "algo=ddpg", "algo.prior=cog_pursuit"])
+    params = ship_params(cfg)
+    layout = list(observation_layout(params))
+    (tmp_path / ".hydra").mkdir()
+    OmegaConf.save(cfg, tmp_path / ".hydra" / "config.yaml")
+    residual = make_learner(cfg, params).greedy
+    x = random_states(layout, 512, seed=6)
+    prior = make_baseline("cog_pursuit", params)(x)
+    with torch.no_grad():
+        for p in residual.parameters():
+            p.zero_()
+    export_policy(greedy_policy(residual, "cog_pursuit", params), params.max_rate,
+                  tmp_path / "zero.pt", layout)
+    torch.testing.assert_close(ort_rates(export_onnx(tmp_path / "zero.pt"), x), prior,
+                               rtol=0, atol=1e-5)  # a zero residual: the baseline itself
+    with torch.no_grad():
+        for p in residual.parameters():
+            p.copy_(0.3 * torch.randn_like(p))
+    pt = export_policy(greedy_policy(residual, "cog_pursuit", params), params.max_rate,
+                       tmp_path / "policy.pt", layout)
+    out = ort_rates(export_onnx(tmp_path), x)
+    torch.testing.assert_close(out, torch.jit.load(str(pt))(x), rtol=0, atol=1e-5)
+    assert float((out - prior).abs().max()) > 0.01  # the residual moved it off the baseline

@@ -93,3 +93,24 @@ def test_a_residual_run_exports_the_prior_plus_its_learned_correction(tmp_path):
         expected = (prior + residual(states)).clamp(-params.max_rate, params.max_rate)
     assert torch.allclose(exported(states), expected, atol=1e-6)
     assert not torch.allclose(expected, prior)  # the residual is not zero after training
+
+
+def test_a_residual_run_resumed_midway_is_the_uninterrupted_run(tmp_path):
+    """The prior lives in the environment's transform and the exported policy, not in the
+    checkpoint: a run extended by ``shiprl.resume`` goes on as the same run left alone."""
+    from tests.test_train_cli import shiprl, without_wall_time
+
+    prior = ("task=current", "algo=ddpg", "algo.prior=cog_pursuit")
+    whole = train(tmp_path, "whole", *prior, "collector.total_frames=1024")
+    resumed = train(tmp_path, "resumed", *prior)  # TINY's 512 frames
+    result = shiprl(str(resumed), "collector.total_frames=1024", cwd=tmp_path,
+                    module="shiprl.resume")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert OmegaConf.load(resumed / "config.yaml").algo.prior == "cog_pursuit"
+    assert (resumed / "episodes.csv").read_text() == (whole / "episodes.csv").read_text()
+    assert without_wall_time(resumed) == without_wall_time(whole)
+    for name in ("policy.pt", "policy_last.pt"):
+        a = torch.jit.load(str(resumed / name)).state_dict()
+        b = torch.jit.load(str(whole / name)).state_dict()
+        assert a.keys() == b.keys() and all(k.startswith("policy.residual.") for k in a)
+        assert all(torch.equal(a[k], b[k]) for k in a), name

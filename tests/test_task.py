@@ -538,3 +538,18 @@ def test_the_learner_task_settings_leave_the_other_learners_alone():
             cfg = compose_config([f"task={task}", f"algo={algo}"])
             assert "mu_bound" not in cfg.algo
             assert cfg.algo.actor_bound == (3.0 if algo == "ddpg" else None)  # their own defaults
+
+
+@pytest.mark.parametrize(
+    ("overrides", "num_ships"),
+    [(["algo=naf", "init=fixed"], 8), (["algo=naf", "init=fixed", "task=current"], 8),
+     (["algo=naf", "init=fixed", "env.num_ships=16"], 16), (["algo=naf", "init=random"], 32),
+     (["algo=ddpg", "init=fixed"], 16), (["algo=td3", "init=fixed"], 16),
+     (["algo=sac", "init=fixed"], 16), (["algo=ddpg", "init=random"], 32)],
+)
+def test_naf_simulates_eight_ships_from_the_fixed_start_only(overrides, num_ships):
+    """conf/algo_init/naf_fixed.yaml is loaded for that learner and start alone, and a
+    command-line value still wins over it."""
+    from shiprl.configs import compose_config
+
+    assert compose_config(overrides).env.num_ships == num_ships

@@ -206,6 +206,7 @@ def test_config_resolves_from_a_non_editable_install_in_any_directory(tmp_path):
                          timeout=120)
     assert job.returncode == 0, job.stderr[-2000:]
     assert "name: naf" in job.stdout and "init: fixed" in job.stdout
+    assert "num_ships: 8" in job.stdout  # conf/algo_init/naf_fixed.yaml was installed too
     probe = subprocess.run([sys.executable, "-c", "import shiprl; print(shiprl.__file__)"],
                            cwd=elsewhere, env=env, capture_output=True, text=True, timeout=120)
     assert probe.stdout.startswith(str(target))
