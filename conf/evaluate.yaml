@@ -37,3 +37,20 @@ hydra:
     dir: outputs/evaluate/${now:%Y-%m-%d}/${now:%H-%M-%S}
   job:
     chdir: false
+  help:
+    app_name: shiprl.evaluate
+    template: |-
+      shiprl.evaluate: a controller (a run folder, a policy.pt or a baseline) on a set of start states.
+
+      Usage: python -m shiprl.evaluate policy=RUN_DIR|POLICY.pt|baseline:NAME [key=value ...]
+             python -m shiprl.evaluate policy=RUN_DIR                    (the 1000 test starts, seed 12345)
+             python -m shiprl.evaluate policy=RUN_DIR starts=STARTS.csv  (x,y,theta,theta_dot rows)
+             python -m shiprl.evaluate policy=baseline:cog_pursuit current_max_speed=2
+
+      Writes evaluation_<controller>.csv (one row per episode) and evaluation.json to
+      output_dir and prints a table. Each key is explained in conf/evaluate.yaml.
+
+      == Config ==
+      Override anything in the config (key=value)
+
+      $CONFIG

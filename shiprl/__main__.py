@@ -19,6 +19,7 @@ from hydra.errors import InstantiationException
 from omegaconf import DictConfig
 
 import shiprl.configs  # noqa: F401  (registers the structured configs)
+from shiprl.cli_help import print_help_or_exit, wants_help
 from shiprl.objective import objective
 from shiprl.validation import ConfigError, validate_config
 
@@ -69,6 +70,9 @@ def train(cfg: DictConfig) -> float:
 
 
 def main() -> None:
+    if wants_help(sys.argv[1:]):  # answered without Hydra's slow group listing (cli_help.py)
+        print_help_or_exit("shiprl", "config", sys.argv[1:])
+        return
     train()
 
 

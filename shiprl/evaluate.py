@@ -528,6 +528,11 @@ def _run(cfg) -> None:
 def main() -> None:
     import hydra
 
+    from shiprl.cli_help import print_help_or_exit, wants_help
+
+    if wants_help(sys.argv[1:]):  # answered without Hydra's slow group listing (cli_help.py)
+        print_help_or_exit("shiprl.evaluate", "evaluate", sys.argv[1:])
+        return
     hydra.main(version_base="1.3", config_path="pkg://shiprl.conf", config_name="evaluate")(
         _run
     )()

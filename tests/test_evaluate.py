@@ -216,3 +216,11 @@ def test_cli_bad_value_exits_with_a_message(tmp_path, capsys):
     assert exit_.value.code == 2
     assert "num_starts=-3 is invalid" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+
+
+def test_cli_help_shows_the_evaluation_keys_with_the_overrides():
+    done = _cli("--help", "num_starts=500", "start_seed=2024")
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("shiprl.evaluate: ")
+    assert "\nnum_starts: 500\nstart_seed: 2024\n" in done.stdout
+    assert "policy: ???" in done.stdout and "algo:" not in done.stdout  # not the training's

@@ -187,6 +187,13 @@ def test_help_lists_groups_and_cfg_job_prints_the_config(tmp_path):
     for group in ("algo", "init"):  # the help lists exactly the shipped options
         options = sorted(p.stem for p in (ROOT / "conf" / group).glob("*.yaml"))
         assert f"{group}: {', '.join(options)} " in help_text
+    assert "\n  num_ships: 32\n" in help_text  # the config composed as a run would see it
+    assert "name: naf" in help_text and "name: ddpg" not in help_text
+    ddpg = shiprl("algo=ddpg", "init=fixed", "--help", cwd=tmp_path).stdout
+    assert "name: ddpg" in ddpg and "\n  num_ships: 16\n" in ddpg  # with the overrides
+    bad = shiprl("--help", "algo=foo", cwd=tmp_path)
+    assert bad.returncode == 1 and "Could not find 'algo/foo'" in bad.stderr
+    assert bad.stderr.strip().startswith("shiprl: ") and "Traceback" not in bad.stderr
     job = shiprl("--cfg", "job", "algo=naf", cwd=tmp_path).stdout
     assert "name: naf" in job and "log_diag_clamp" in job
 
