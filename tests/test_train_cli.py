@@ -145,29 +145,46 @@ def test_multirun_puts_each_job_in_its_own_folder(tmp_path):
     assert (sweep / "multirun.yaml").exists()
 
 
+BAD_VALUES = [
+    ("algo.lr=-0.001", "algo.lr=-0.001 is invalid"),
+    ("algo=td3 algo.actor_lr=-0.001", "algo.actor_lr=-0.001 is invalid"),
+    ("algo.mu_bound=0", "algo.mu_bound=0.0 is invalid"),
+    ("algo.prior=random", "algo.prior='random' is invalid"),
+    ("algo=ddpg algo.actor_bound=-3", "algo.actor_bound=-3.0 is invalid"),
+    ("eval.every_frames=0", "eval.every_frames=0 is invalid"),
+    ("replay_buffer.batch_size=20000", "replay_buffer.batch_size=20000 is invalid"),
+    ("env.params.speed=0", "speed=0.0 is invalid"),
+    ("task=current env.current.max_speed=-1", "env.current.max_speed=-1.0 is invalid"),
+    ("env.course.name=custom", "env.course.gates=[] is invalid"),
+    ("env.course.name=custom env.course.gates=[[0,0,1200,0]]", "env.course.gates[0]="),
+    ("env.course.name=custom env.course.gates=[[0,0,10,0],[0,0,10,0]]", "env.course.gates[1]="),
+    ("task=random_course env.course.num_gates=0", "env.course.num_gates=0 is invalid"),
+    ("compile.cudagraphs=true", "compile.cudagraphs=true is invalid on device cpu"),
+    ("compile.mode=fastest", "compile.mode='fastest' is invalid"),
+]
+
+
+@pytest.mark.parametrize(("override", "message"), BAD_VALUES)
+def test_bad_values_are_refused_with_the_key_named(override, message):
+    """What ``python -m shiprl`` checks first, before its run folder gets anything (the CLI
+    rows below check that path end to end)."""
+    from shiprl.configs import compose_config
+    from shiprl.validation import ConfigError, validate_config
+
+    with pytest.raises(ConfigError) as err:
+        validate_config(compose_config([*TINY, *override.split()]))
+    assert message in str(err.value)
+
+
 @pytest.mark.parametrize(
     ("override", "message"),
     [
         ("algo=foo", "Could not find 'algo/foo'"),
-        ("algo.lr=-0.001", "algo.lr=-0.001 is invalid"),
-        ("algo=td3 algo.actor_lr=-0.001", "algo.actor_lr=-0.001 is invalid"),
-        ("algo.mu_bound=0", "algo.mu_bound=0.0 is invalid"),
-        ("algo.prior=random", "algo.prior='random' is invalid"),
-        ("algo=ddpg algo.actor_bound=-3", "algo.actor_bound=-3.0 is invalid"),
-        ("eval.every_frames=0", "eval.every_frames=0 is invalid"),
-        ("replay_buffer.batch_size=20000", "replay_buffer.batch_size=20000 is invalid"),
-        ("env.params.speed=0", "speed=0.0 is invalid"),
-        ("task=current env.current.max_speed=-1", "env.current.max_speed=-1.0 is invalid"),
-        ("env.course.name=custom", "env.course.gates=[] is invalid"),
-        ("env.course.name=custom env.course.gates=[[0,0,1200,0]]", "env.course.gates[0]="),
-        ("env.course.name=custom env.course.gates=[[0,0,10,0],[0,0,10,0]]",
-         "env.course.gates[1]="),
-        ("task=random_course env.course.num_gates=0", "env.course.num_gates=0 is invalid"),
         ("task=zigzag", "Could not find 'task/zigzag'"),
-        ("compile.cudagraphs=true", "compile.cudagraphs=true is invalid on device cpu"),
-        ("compile.mode=fastest", "compile.mode='fastest' is invalid"),
         ("algo.actor_lrr=0.1", "actor_lrr"),
         ("seed=abc", "seed"),
+        BAD_VALUES[0],
+        BAD_VALUES[11],
         pytest.param("logger=tensorboard", "TensorboardLogger", marks=pytest.mark.skipif(
             importlib.util.find_spec("tensorboard") is not None,
             reason="tensorboard is installed")),
