@@ -24,14 +24,12 @@ def wants_help(argv: Sequence[str]) -> bool:
 def help_text(config_name: str, argv: Sequence[str]) -> str:
     """The help of ``config_name`` (a config of ``shiprl.conf``), composed with the overrides
     of ``argv`` (its flags are ignored)."""
-    from hydra import compose, initialize_config_module
     from omegaconf import OmegaConf, open_dict
 
-    import shiprl.configs  # noqa: F401  (registers the structured configs the defaults name)
+    from shiprl.configs import compose_config
 
     overrides = [arg for arg in argv if not arg.startswith("-")]
-    with initialize_config_module(config_module="shiprl.conf", version_base="1.3"):
-        cfg = compose(config_name, overrides=overrides, return_hydra_config=True)
+    cfg = compose_config(overrides, config_name, return_hydra_config=True)
     template = str(cfg.hydra.help.template)
     with open_dict(cfg):
         del cfg["hydra"]

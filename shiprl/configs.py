@@ -235,10 +235,13 @@ def register_configs() -> None:
 register_configs()
 
 
-def compose_config(overrides: list[str] | tuple[str, ...] = ()):
-    """The composed training config (as ``python -m shiprl`` would see it), for code that
-    builds parts of the pipeline outside the CLI (benchmarks, tests, notebooks)."""
+def compose_config(overrides: list[str] | tuple[str, ...] = (), config_name: str = "config",
+                   return_hydra_config: bool = False):
+    """The composed training config (as ``python -m shiprl`` would see it), or another config
+    of ``shiprl.conf`` (``evaluate``), for code that builds parts of the pipeline outside the
+    CLI (benchmarks, tests, notebooks, ``--help``)."""
     from hydra import compose, initialize_config_module
 
     with initialize_config_module(config_module="shiprl.conf", version_base="1.3"):
-        return compose("config", overrides=list(overrides))
+        return compose(config_name, overrides=list(overrides),
+                       return_hydra_config=return_hydra_config)

@@ -16,7 +16,7 @@ from shiprl.configs import compose_config
 from shiprl.residual import ResidualPolicy, greedy_policy, make_prior
 from shiprl.trainer import make_env, make_learner
 from shiprl.validation import reward_params, ship_params
-from tests.test_train_cli import train
+from tests.test_train_cli import shiprl, train, without_wall_time
 
 
 def _envs(n: int = 64):
@@ -98,8 +98,6 @@ def test_a_residual_run_exports_the_prior_plus_its_learned_correction(tmp_path):
 def test_a_residual_run_resumed_midway_is_the_uninterrupted_run(tmp_path):
     """The prior lives in the environment's transform and the exported policy, not in the
     checkpoint: a run extended by ``shiprl.resume`` goes on as the same run left alone."""
-    from tests.test_train_cli import shiprl, without_wall_time
-
     prior = ("task=current", "algo=ddpg", "algo.prior=cog_pursuit")
     whole = train(tmp_path, "whole", *prior, "collector.total_frames=1024")
     resumed = train(tmp_path, "resumed", *prior)  # TINY's 512 frames

@@ -183,7 +183,7 @@ def test_bad_values_are_refused_with_the_key_named(override, message):
         ("task=zigzag", "Could not find 'task/zigzag'"),
         ("algo.actor_lrr=0.1", "actor_lrr"),
         ("seed=abc", "seed"),
-        BAD_VALUES[0],
+        BAD_VALUES[0],  # a learner's value and a course's, through the CLI end to end
         BAD_VALUES[11],
         pytest.param("logger=tensorboard", "TensorboardLogger", marks=pytest.mark.skipif(
             importlib.util.find_spec("tensorboard") is not None,
