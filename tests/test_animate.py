@@ -3,10 +3,7 @@
 from __future__ import annotations
 
 import math
-import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +13,7 @@ from omegaconf import OmegaConf
 from PIL import Image
 
 from shiprl.animate import ANIMATION_SEED, HOLD_S, animate, greedy_episodes, hull, start_states
+from tests.commands import run_module
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -111,12 +109,10 @@ def test_the_hull_points_along_the_heading():
 
 def test_the_command_writes_the_file_and_refuses_bad_options_in_one_line(tmp_path, capsys):
     run_dir = run_folder(tmp_path)
-    env = {**os.environ, "RL_WARNINGS": "False", "PYTHONWARNINGS": "ignore"}
-    command = [sys.executable, "-m", "shiprl.animate"]
     out = tmp_path / "ships.gif"
-    ok = subprocess.run([*command, str(run_dir), "-o", str(out), "--episodes", "2", "--fps",
-                         "10", "--stride", "25", "--size", "200", "--seed", "7"], cwd=ROOT,
-                        env=env, capture_output=True, text=True, timeout=300)
+    ok = run_module("shiprl.animate", str(run_dir), "-o", str(out), "--episodes", "2", "--fps",
+                    "10", "--stride", "25", "--size", "200", "--seed", "7", cwd=ROOT,
+                    timeout=300)
     assert ok.returncode == 0, ok.stderr[-2000:]
     assert ok.stdout.strip() == str(out) and out.is_file()
     with Image.open(out) as gif:

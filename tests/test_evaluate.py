@@ -7,7 +7,6 @@ import csv
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +17,7 @@ from torch import nn
 
 from shiprl import evaluate as ev
 from shiprl.envs.dynamics import ShipParams
+from tests.commands import run_module
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ShipParams(max_steps=300)
@@ -187,8 +187,7 @@ def test_hydra_config_resolves_from_the_package():
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "shiprl.evaluate", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=600)
+    return run_module("shiprl.evaluate", *args, cwd=ROOT, timeout=600)
 
 
 def test_cli_writes_files_and_prints_a_table(tmp_path):

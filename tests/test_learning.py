@@ -4,23 +4,24 @@ learner passes the gate, and does so within the paper's 100 training episodes. M
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 
 import pytest
 
+from tests.commands import run_module
+
+# The seed of each learner's run. DDPG's seed 0 passes too, but only at its last validation
+# (102,400 frames, about 590 s on the two-core machine): seed 1 passes at 30,720 frames, as
+# most seeds do (README, Results), and keeps the suite's longest test at a few minutes.
+SEEDS = {"ddpg": 1, "naf": 0, "sac": 0, "td3": 0}
+
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo", ["ddpg", "naf", "sac", "td3"])
+@pytest.mark.parametrize("algo", sorted(SEEDS))
 def test_fixed_start_policy_passes_the_gate(tmp_path, algo):
     run_dir = tmp_path / algo
-    env = {**os.environ, "RL_WARNINGS": "False", "PYTHONWARNINGS": "ignore"}
-    result = subprocess.run(
-        [sys.executable, "-m", "shiprl", f"algo={algo}", "init=fixed", "seed=0",
-         "trainer.progress_bar=false", "trainer.figures=false", f"hydra.run.dir={run_dir}"],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=1800,
-    )
+    result = run_module("shiprl", f"algo={algo}", "init=fixed", f"seed={SEEDS[algo]}",
+                        "trainer.progress_bar=false", "trainer.figures=false",
+                        f"hydra.run.dir={run_dir}", cwd=tmp_path, timeout=1800)
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["success_rate"] == 1.0, summary  # the exported greedy policy passes

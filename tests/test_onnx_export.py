@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
+
+from tests.commands import run_module
 
 onnx = pytest.importorskip("onnx", reason="the onnx extra is not installed: pip install "
                            "'shiprl[onnx]'")
@@ -76,10 +75,7 @@ def test_onnxruntime_matches_the_torchscript_policy(tmp_path, algo):
 
 def test_the_command_writes_policy_onnx_and_names_a_missing_policy(tmp_path, capsys):
     run_dir = run_folder(tmp_path, "naf")
-    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    command = [sys.executable, "-m", "shiprl.onnx_export"]
-    ok = subprocess.run([*command, str(run_dir)], cwd=ROOT, env=env, capture_output=True,
-                        text=True, timeout=300)
+    ok = run_module("shiprl.onnx_export", str(run_dir), cwd=ROOT, timeout=300)
     assert ok.returncode == 0, ok.stderr[-2000:]
     assert ok.stdout.strip() == str(run_dir / "policy.onnx")
     x = states(64, 4)

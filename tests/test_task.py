@@ -470,23 +470,19 @@ def test_a_course_of_ones_own_from_a_yaml_file_trains_through_the_cli(tmp_path):
     """A task file in a config folder of the user's own (`--config-dir`), and a current:
     the run trains, reports the task and exports a policy of the task's layout."""
     import json
-    import os
-    import subprocess
-    import sys
 
-    from test_train_cli import ROOT, TINY
+    from test_train_cli import TINY
+
+    from tests.commands import run_module
 
     (tmp_path / "my_conf" / "task").mkdir(parents=True)
     (tmp_path / "my_conf" / "task" / "two_gates.yaml").write_text(
         "# @package _global_\nenv:\n  current:\n    max_speed: 1.0\n  course:\n"
         "    name: custom\n    gates: [[100, 500, 200, 500], [800, 500, 900, 500]]\n")
     run_dir = tmp_path / "run"
-    env = {**os.environ, "RL_WARNINGS": "False", "PYTHONWARNINGS": "ignore",
-           "PYTHONPATH": str(ROOT)}
-    result = subprocess.run(
-        [sys.executable, "-m", "shiprl", "--config-dir", str(tmp_path / "my_conf"),
-         "task=two_gates", *TINY, "trainer.figures=false", f"hydra.run.dir={run_dir}"],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    result = run_module("shiprl", "--config-dir", str(tmp_path / "my_conf"), "task=two_gates",
+                        *TINY, "trainer.figures=false", f"hydra.run.dir={run_dir}",
+                        cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["task"]["course"] == "custom" and summary["task"]["gates"] == 2

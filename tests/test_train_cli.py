@@ -13,6 +13,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from tests.commands import run_module, start_module
+
 ROOT = Path(__file__).resolve().parents[1]
 
 TINY = [
@@ -37,9 +39,8 @@ ALGOS = ["ddpg", "naf", "sac", "td3"]
 
 
 def shiprl(*args: str, cwd: Path, module: str = "shiprl") -> subprocess.CompletedProcess:
-    env = {**os.environ, "RL_WARNINGS": "False", "PYTHONWARNINGS": "ignore"}
-    return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=600)
+    """``python -m shiprl *args`` (or another module of the package) in ``cwd``."""
+    return run_module(module, *args, cwd=cwd, timeout=600)
 
 
 def train(tmp_path: Path, name: str, *overrides: str, figures: bool = False) -> Path:
@@ -457,25 +458,22 @@ def test_a_killed_and_resumed_run_is_the_uninterrupted_run(tmp_path):
     import signal
     import time
 
-    config = [*TINY, "collector.total_frames=4096", "trainer.checkpoint_every_frames=1024",
+    config = [*TINY, "collector.total_frames=2048", "trainer.checkpoint_every_frames=512",
               "trainer.updates_per_frame=1", "algo=td3", "trainer.figures=false"]
     whole = tmp_path / "whole"
     assert shiprl(*config, f"hydra.run.dir={whole}", cwd=tmp_path).returncode == 0
     killed = tmp_path / "killed"
-    env = {**os.environ, "RL_WARNINGS": "False", "PYTHONWARNINGS": "ignore"}
-    proc = subprocess.Popen([sys.executable, "-m", "shiprl", *config, f"hydra.run.dir={killed}"],
-                            cwd=tmp_path, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = start_module("shiprl", *config, f"hydra.run.dir={killed}", cwd=tmp_path)
     deadline = time.monotonic() + 300
     while not list((killed / "checkpoints").glob("checkpoint-*")):
         assert proc.poll() is None and time.monotonic() < deadline, "no checkpoint written"
         time.sleep(0.02)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    proc.kill()  # SIGKILL
+    assert proc.wait().returncode == -signal.SIGKILL
     from shiprl.trainer import checkpoint_frames, usable_checkpoint
 
     newest, _ = usable_checkpoint(killed)
-    assert checkpoint_frames(newest) < 4096  # it was really interrupted
+    assert checkpoint_frames(newest) < 2048  # it was really interrupted
     assert not (killed / "summary.json").exists()
     result = shiprl(str(killed), cwd=tmp_path, module="shiprl.resume")
     assert result.returncode == 0, result.stderr[-3000:]

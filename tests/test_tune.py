@@ -4,14 +4,13 @@ validation, stored in SQLite in the sweep folder, and a killed search continues.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from shiprl.objective import objective
+from tests.commands import run_module
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIAL = [
@@ -31,11 +30,8 @@ TRIAL = [
 def tune(sweep: Path, trials: int) -> subprocess.CompletedProcess:
     # From the checkout: an editable install's import hook hides hydra_plugins/shiprl_plugins
     # from Hydra's plugin scan; the checkout on sys.path (or a regular install) shows it.
-    env = {**os.environ, "RL_WARNINGS": "False", "PYTHONWARNINGS": "ignore"}
-    return subprocess.run([sys.executable, "-m", "shiprl", "-m", "hydra/sweeper=tune",
-                           f"hydra.sweeper.n_trials={trials}", *TRIAL,
-                           f"hydra.sweep.dir={sweep}"], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=300)
+    return run_module("shiprl", "-m", "hydra/sweeper=tune", f"hydra.sweeper.n_trials={trials}",
+                      *TRIAL, f"hydra.sweep.dir={sweep}", cwd=ROOT, timeout=300)
 
 
 def test_the_objective_ranks_reaching_the_target_sooner_above_any_success_below_it():
