@@ -5,13 +5,14 @@ directory, environment, stdout, stderr and exit status. Starting one costs sever
 imports (torch, TorchRL, Hydra and the configs TorchRL registers) before the command does any
 work, and the suite runs dozens of commands. Here each command runs in a child forked from a
 server process (``multiprocessing``'s forkserver) that imported the package once: the child
-still starts from a clean, never-used interpreter state, executes the module as ``__main__``
-as ``python -m`` does, and exits with the command's status. Its stdout and stderr are those of
-the command, captured through files.
+starts with those modules imported and nothing run, executes the module afresh as
+``__main__`` as ``python -m`` does, and exits with the command's status. Its stdout and
+stderr are those of the command, captured through files.
 
 The server imports modules only and runs no tensor operation, so the children fork before any
-thread pool exists. Commands that need a different interpreter setup (another ``sys.path``, an
-installed copy of the package, a process killed midway) keep using ``subprocess``.
+thread pool exists. Commands that need a different interpreter set-up (another ``sys.path``,
+an installed copy of the package, a module patched before ``main``) keep using
+``subprocess``.
 """
 
 from __future__ import annotations
@@ -110,17 +111,17 @@ class Command:
         self._child.kill()
 
     def wait(self, timeout: float | None = None) -> subprocess.CompletedProcess:
-        self._child.join(timeout)
-        if self._child.exitcode is None:
-            self._child.kill()
-            self._child.join()
+        try:
+            self._child.join(timeout)
+            if self._child.exitcode is None:
+                self._child.kill()
+                self._child.join()
+                raise subprocess.TimeoutExpired(self.argv, timeout)
+            return subprocess.CompletedProcess(self.argv, self._child.exitcode,
+                                               Path(self._out).read_text(),
+                                               Path(self._err).read_text())
+        finally:
             self._tmp.cleanup()
-            raise subprocess.TimeoutExpired(self.argv, timeout)
-        done = subprocess.CompletedProcess(self.argv, self._child.exitcode,
-                                           Path(self._out).read_text(),
-                                           Path(self._err).read_text())
-        self._tmp.cleanup()
-        return done
 
 
 def start_module(module: str, *args: str, cwd: Path | str,
