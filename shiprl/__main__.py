@@ -20,7 +20,7 @@ from omegaconf import DictConfig
 
 import shiprl.configs  # noqa: F401  (registers the structured configs)
 from shiprl.cli_help import print_help_or_exit, wants_help
-from shiprl.objective import objective
+from shiprl.training.objective import objective
 from shiprl.validation import ConfigError, validate_config
 
 log = logging.getLogger("shiprl")
@@ -50,7 +50,7 @@ def train(cfg: DictConfig) -> float:
         validate_config(cfg)
     except ConfigError as err:
         _refuse(run_dir, err)
-    from shiprl import trainer
+    from shiprl.training import trainer
 
     try:
         graph = trainer.prepare(cfg, run_dir)

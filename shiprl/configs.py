@@ -194,7 +194,7 @@ class TrainerConfig:
 
 @dataclass
 class CompileConfig:
-    """Mirror of :class:`shiprl.compile.CompileOptions`."""
+    """Mirror of :class:`shiprl.training.compile.CompileOptions`."""
 
     enabled: bool = False
     mode: str | None = None

@@ -14,13 +14,13 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from shiprl.algorithms import ALGORITHMS
-from shiprl.compile import CompileOptions
-from shiprl.device import resolve_device
 from shiprl.envs import RewardParams, ShipParams
 from shiprl.envs.dynamics import CourseParams, CurrentParams
 from shiprl.envs.ship_env import INITS
 from shiprl.models import FEATURES
-from shiprl.residual import PRIORS
+from shiprl.training.compile import CompileOptions
+from shiprl.training.device import resolve_device
+from shiprl.training.residual import PRIORS
 
 NOISES = ("ou", "gaussian", "none")
 

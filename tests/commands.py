@@ -25,7 +25,8 @@ import tempfile
 from pathlib import Path
 
 # imported by the server before it forks the first command
-PRELOAD = ["shiprl.__main__", "shiprl.evaluate", "shiprl.resume", "shiprl.trainer"]
+PRELOAD = ["shiprl.__main__", "shiprl.evaluation.evaluate", "shiprl.training.resume",
+           "shiprl.training.trainer"]
 # what every command of the suite runs with: TorchRL's and Python's warnings off, since tests
 # read stderr for the one-line refusals
 QUIET = {"RL_WARNINGS": "False", "PYTHONWARNINGS": "ignore"}

@@ -17,9 +17,9 @@ from torchrl.modules import AdditiveGaussianModule, OrnsteinUhlenbeckProcessModu
 from shiprl.algorithms import ALGORITHMS, Algorithm
 from shiprl.configs import DDPGConfig, NAFConfig, SACConfig, ShipRLConfig, TD3Config
 from shiprl.envs import ShipParams
-from shiprl.export import export_policy
-from shiprl.hooks import GuardedOptimizationStepper
-from shiprl.trainer import make_learner
+from shiprl.training.export import export_policy
+from shiprl.training.hooks import GuardedOptimizationStepper
+from shiprl.training.trainer import make_learner
 from tests.test_naf import batch, random_states
 
 PARAMS = ShipParams()

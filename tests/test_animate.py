@@ -12,7 +12,14 @@ import torch
 from omegaconf import OmegaConf
 from PIL import Image
 
-from shiprl.animate import ANIMATION_SEED, HOLD_S, animate, greedy_episodes, hull, start_states
+from shiprl.analysis.animate import (
+    ANIMATION_SEED,
+    HOLD_S,
+    animate,
+    greedy_episodes,
+    hull,
+    start_states,
+)
 from tests.commands import run_module
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -23,8 +30,8 @@ def run_folder(tmp_path: Path, *overrides: str) -> Path:
     greedy NAF policy as policy.pt."""
     from shiprl.configs import compose_config
     from shiprl.envs.task import observation_layout
-    from shiprl.export import export_policy
-    from shiprl.trainer import make_learner
+    from shiprl.training.export import export_policy
+    from shiprl.training.trainer import make_learner
     from shiprl.validation import ship_params
 
     torch.manual_seed(0)
@@ -79,7 +86,7 @@ def test_the_other_tasks_animate_with_their_gates(tmp_path, task):
 
 def test_episodes_keep_each_ships_state_until_it_is_done_and_start_from_their_own_seed():
     from shiprl.configs import compose_config
-    from shiprl.trainer import evaluation_starts
+    from shiprl.training.trainer import evaluation_starts
     from shiprl.validation import ship_params
 
     cfg = compose_config(["env.params.max_steps=50"])
@@ -117,7 +124,7 @@ def test_the_command_writes_the_file_and_refuses_bad_options_in_one_line(tmp_pat
     assert ok.stdout.strip() == str(out) and out.is_file()
     with Image.open(out) as gif:
         assert gif.size == (200, 200) and gif.n_frames == 5  # steps 0, 25, 50, 75, 100
-    from shiprl.animate import main  # the refusals, in-process (no torch start-up each)
+    from shiprl.analysis.animate import main  # the refusals, in-process (no torch start-up each)
 
     for args, message in [
         ([str(tmp_path / "nowhere")], f"shiprl.animate: {tmp_path / 'nowhere'}: no such run "

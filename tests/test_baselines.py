@@ -8,16 +8,16 @@ import math
 import pytest
 import torch
 
-from shiprl.baselines import (
+from shiprl.envs.dynamics import ShipParams, gate_bearing_error
+from shiprl.envs.ship_env import FIXED_START, sample_starts
+from shiprl.evaluation.baselines import (
     PURSUIT_KD,
     PURSUIT_KP,
     PursuitController,
     RandomController,
     make_baseline,
 )
-from shiprl.envs.dynamics import ShipParams, gate_bearing_error
-from shiprl.envs.ship_env import FIXED_START, sample_starts
-from shiprl.evaluate import evaluate
+from shiprl.evaluation.evaluate import evaluate
 
 PARAMS = ShipParams()
 
@@ -82,7 +82,7 @@ def test_make_baseline_and_bad_gains():
 
 
 def test_pursuit_tuning_ranks_the_grid_best_first():
-    from shiprl.baselines import TUNING_SEED, tune_pursuit
+    from shiprl.evaluation.baselines import TUNING_SEED, tune_pursuit
 
     rows = tune_pursuit(ShipParams(max_steps=600), num_starts=64, k_p_grid=(0.0, 2.0),
                         k_d_grid=(5.0,))

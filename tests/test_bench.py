@@ -8,9 +8,9 @@ import sys
 import pytest
 import torch
 
-from shiprl import bench
-from shiprl.compile import compiled_transition, transition_replaced
+from shiprl.analysis import bench
 from shiprl.envs import dynamics
+from shiprl.training.compile import compiled_transition, transition_replaced
 
 
 def test_ddpg_update_flops_count_every_product_of_ddpgloss():

@@ -11,10 +11,10 @@ from torchrl.objectives import SoftUpdate
 
 from shiprl.algorithms import ALGORITHMS
 from shiprl.algorithms.fused import FusedDDPGLosses, FusedSACLosses, FusedTD3Losses
-from shiprl.compile import CompileOptions, ForeachSoftUpdate, UpdateStep, adam_kind
 from shiprl.configs import compose_config
 from shiprl.envs import ShipSteeringEnv
-from shiprl.hooks import NonFiniteLossError
+from shiprl.training.compile import CompileOptions, ForeachSoftUpdate, UpdateStep, adam_kind
+from shiprl.training.hooks import NonFiniteLossError
 from shiprl.validation import ship_params
 
 
@@ -242,7 +242,7 @@ def test_compiled_update_gives_the_eager_losses():
 def test_compile_policy_is_the_policy_itself_unless_enabled():
     _, learner, _ = _setup("ddpg")
     policy = learner.collector_policy
-    from shiprl.compile import compile_policy
+    from shiprl.training.compile import compile_policy
 
     assert compile_policy(policy, None) is policy
     assert compile_policy(policy, {"enabled": True, "policy": False}) is policy
@@ -251,7 +251,7 @@ def test_compile_policy_is_the_policy_itself_unless_enabled():
 @pytest.mark.slow
 def test_compiled_collector_policy_gives_the_eager_actions():
     """The OU-noisy DDPG policy, compiled: the same actions from the same seed."""
-    from shiprl.compile import compile_policy
+    from shiprl.training.compile import compile_policy
 
     _, learner, batch = _setup("ddpg")
     td = batch[:16].select("observation").clone()

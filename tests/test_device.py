@@ -10,9 +10,9 @@ import pytest
 import torch
 
 from shiprl.configs import compose_config
-from shiprl.device import resolve_device
 from shiprl.envs import ShipParams, ShipSteeringEnv
-from shiprl.hooks import ActionCheck
+from shiprl.training.device import resolve_device
+from shiprl.training.hooks import ActionCheck
 from tests.test_train_cli import TINY, shiprl, train
 
 CUDA = torch.cuda.is_available()
@@ -55,7 +55,7 @@ def test_device_cuda_without_a_gpu_is_refused_before_any_work(tmp_path):
 
 
 def test_the_graph_lives_on_the_configured_device(tmp_path):
-    from shiprl.trainer import build
+    from shiprl.training.trainer import build
 
     graph = build(compose_config([*TINY, "device=cpu"]), tmp_path)
     tensors = [*graph.learner.loss.parameters(), *graph.learner.loss.buffers()]
@@ -101,7 +101,7 @@ def test_the_action_check_refuses_a_batch_holding_a_nan_action():
 
 
 def test_training_stops_at_the_first_batch_with_a_nan_action_before_it_is_stored(tmp_path):
-    from shiprl.trainer import build
+    from shiprl.training.trainer import build
 
     cfg = compose_config([*TINY, "collector.total_frames=512", "trainer.updates_per_frame=0",
                           "eval.every_frames=0", "trainer.early_stop.target_success=null"])
@@ -149,7 +149,7 @@ def test_env_compile_is_a_config_option(tmp_path):
 # ----------------------------------------------------------------------------- CUDA
 @needs_cuda
 def test_a_cuda_run_writes_files_that_load_on_the_cpu(tmp_path):
-    from shiprl.trainer import checkpoint_frames, usable_checkpoint
+    from shiprl.training.trainer import checkpoint_frames, usable_checkpoint
 
     run_dir = train(tmp_path, "cuda", "device=cuda")
     summary = json.loads((run_dir / "summary.json").read_text())

@@ -15,8 +15,8 @@ import torch
 from test_plots import make_fake_run
 from torch import nn
 
-from shiprl import evaluate as ev
 from shiprl.envs.dynamics import ShipParams
+from shiprl.evaluation import evaluate as ev
 from tests.commands import run_module
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,7 +51,7 @@ def test_outcomes_on_hand_built_cases():
 
 
 def test_steps_compared_on_the_starts_both_pass_only():
-    from shiprl.rollout import RolloutResult, steps_on_common_successes
+    from shiprl.evaluation.rollout import RolloutResult, steps_on_common_successes
 
     def result(outcomes, steps):
         n = len(steps)

@@ -176,7 +176,7 @@ def test_render_rgb_array():
 
 
 def test_save_field_picture(tmp_path):
-    from shiprl.render import save_field_picture
+    from shiprl.analysis.render import save_field_picture
 
     track = save_field_picture(tmp_path / "field.png", size_px=300)
     assert (tmp_path / "field.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -67,7 +67,7 @@ def test_a_sweep_through_submitit_runs_each_job_and_the_report_reads_it(tmp_path
     assert result.returncode == 0, result.stderr[-3000:]
     assert_two_finished_jobs(sweep)
     assert len(list((sweep / ".submitit").iterdir())) >= 1  # submitit's job folders
-    from shiprl.report import main as report  # python -m shiprl.report, in-process
+    from shiprl.analysis.report import main as report  # python -m shiprl.report, in-process
 
     assert report([str(sweep)]) == 0
     table = (sweep / "report.md").read_text()

@@ -10,9 +10,9 @@ from omegaconf import OmegaConf
 
 from shiprl.configs import DDPGConfig, NAFConfig, SACConfig, ShipRLConfig, TD3Config
 from shiprl.envs import ShipParams
-from shiprl.export import export_policy
 from shiprl.models import DDPGActor, DDPGCritic, NAFNetwork, NAFPolicy, StateFeatures
-from shiprl.trainer import make_learner
+from shiprl.training.export import export_policy
+from shiprl.training.trainer import make_learner
 
 PARAMS = ShipParams()
 

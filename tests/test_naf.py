@@ -12,9 +12,9 @@ from tensordict.nn import TensorDictModule
 from torchrl.objectives import SoftUpdate
 
 from shiprl.envs import ShipParams
-from shiprl.hooks import GuardedOptimizationStepper, NonFiniteLossError
 from shiprl.models import NAFNetwork, NAFQValue, advantage_quadratic
 from shiprl.objectives import NAFLoss
+from shiprl.training.hooks import GuardedOptimizationStepper, NonFiniteLossError
 
 PARAMS = ShipParams()
 GAMMA = 0.99

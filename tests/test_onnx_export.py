@@ -15,7 +15,7 @@ onnx = pytest.importorskip("onnx", reason="the onnx extra is not installed: pip 
 ort = pytest.importorskip("onnxruntime", reason="the onnx extra is not installed: pip "
                           "install 'shiprl[onnx]'")
 
-from shiprl.onnx_export import export_onnx  # noqa: E402
+from shiprl.evaluation.onnx_export import export_onnx  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = "x,y,theta,theta_dot"
@@ -25,8 +25,8 @@ def run_folder(tmp_path: Path, algo: str, seed: int = 0) -> Path:
     """A run folder holding a greedy policy of ``algo`` with random weights as policy.pt (an
     untrained network's last layer is initialised near zero; these rates span the bound)."""
     from shiprl.configs import compose_config
-    from shiprl.export import export_policy
-    from shiprl.trainer import make_learner
+    from shiprl.training.export import export_policy
+    from shiprl.training.trainer import make_learner
     from shiprl.validation import ship_params
 
     torch.manual_seed(seed)
@@ -81,7 +81,7 @@ def test_the_command_writes_policy_onnx_and_names_a_missing_policy(tmp_path, cap
     x = states(64, 4)
     torch.testing.assert_close(ort_rates(run_dir / "policy.onnx", x),
                                torch.jit.load(str(run_dir / "policy.pt"))(x), rtol=0, atol=1e-5)
-    from shiprl.onnx_export import main  # the refusal, in-process
+    from shiprl.evaluation.onnx_export import main  # the refusal, in-process
 
     assert main([str(tmp_path / "nowhere")]) == 1
     assert capsys.readouterr().err.strip() == (
@@ -108,9 +108,9 @@ def test_a_course_policy_is_rebuilt_from_its_run_config_and_keeps_its_layout(tmp
 
     from shiprl.configs import compose_config
     from shiprl.envs.task import observation_layout
-    from shiprl.export import export_policy
-    from shiprl.onnx_export import random_states
-    from shiprl.trainer import make_learner
+    from shiprl.evaluation.onnx_export import random_states
+    from shiprl.training.export import export_policy
+    from shiprl.training.trainer import make_learner
     from shiprl.validation import ship_params
 
     cfg = compose_config([f"task={task}", "algo=td3"])
@@ -146,13 +146,13 @@ def test_a_residual_policy_exports_with_its_prior_inside(tmp_path):
     follows the baseline where the residual is zero and departs from it where it is not."""
     from omegaconf import OmegaConf
 
-    from shiprl.baselines import make_baseline
     from shiprl.configs import compose_config
     from shiprl.envs.task import observation_layout
-    from shiprl.export import export_policy
-    from shiprl.onnx_export import random_states
-    from shiprl.residual import greedy_policy
-    from shiprl.trainer import make_learner
+    from shiprl.evaluation.baselines import make_baseline
+    from shiprl.evaluation.onnx_export import random_states
+    from shiprl.training.export import export_policy
+    from shiprl.training.residual import greedy_policy
+    from shiprl.training.trainer import make_learner
     from shiprl.validation import ship_params
 
     cfg = compose_config(["task=current", "algo=ddpg", "algo.prior=cog_pursuit"])

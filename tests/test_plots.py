@@ -16,9 +16,9 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from shiprl import plots
-from shiprl.baselines import PursuitController
+from shiprl.analysis import plots
 from shiprl.envs.dynamics import ShipParams
+from shiprl.evaluation.baselines import PursuitController
 
 MAX_STEPS = 400  # short episodes keep the rollouts behind the figures fast
 

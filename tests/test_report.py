@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from test_plots import make_fake_multirun
 
-from shiprl import report
+from shiprl.analysis import report
 
 
 def _job(algo, init, seed, rate, steps, episode, wall, last=None):
@@ -144,7 +144,7 @@ def test_a_results_folder_may_gather_several_sweeps_and_find_a_job(tmp_path, cap
 
 
 def test_jobs_of_other_tasks_get_rows_of_their_own():
-    from shiprl.report import Job
+    from shiprl.analysis.report import Job
 
     paper = Job(Path("a"), {"algo": "naf", "init": "random"})
     current = Job(Path("b"), {"algo": "naf", "init": "random",
@@ -157,7 +157,7 @@ def test_jobs_of_other_tasks_get_rows_of_their_own():
 
 
 def test_a_learner_on_a_prior_gets_a_row_apart_from_the_plain_learner():
-    from shiprl.report import Job
+    from shiprl.analysis.report import Job
 
     plain = Job(Path("a"), {"algo": "naf", "init": "random", "prior": "none"})
     older = Job(Path("b"), {"algo": "naf", "init": "random"})  # a summary from before priors

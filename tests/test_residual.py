@@ -11,10 +11,10 @@ import torch
 from omegaconf import OmegaConf
 from torch import nn
 
-from shiprl.baselines import make_baseline
 from shiprl.configs import compose_config
-from shiprl.residual import ResidualPolicy, greedy_policy, make_prior
-from shiprl.trainer import make_env, make_learner
+from shiprl.evaluation.baselines import make_baseline
+from shiprl.training.residual import ResidualPolicy, greedy_policy, make_prior
+from shiprl.training.trainer import make_env, make_learner
 from shiprl.validation import reward_params, ship_params
 from tests.test_train_cli import shiprl, train, without_wall_time
 

@@ -385,9 +385,9 @@ def test_course_over_ground_pursuit_compensates_the_current():
     """On starts of the tuning seed (no reported number uses it), steering the ground track
     passes from clearly more starts than steering the heading under currents up to 2 m/s;
     without a current the two are the same controller."""
-    from shiprl.baselines import TUNING_SEED, make_baseline
     from shiprl.envs.ship_env import sample_starts
-    from shiprl.rollout import rollout, summarize
+    from shiprl.evaluation.baselines import TUNING_SEED, make_baseline
+    from shiprl.evaluation.rollout import rollout, summarize
 
     generator = torch.Generator().manual_seed(TUNING_SEED)
     starts = sample_starts(400, "random", CURRENT, generator)
@@ -403,8 +403,8 @@ def test_course_over_ground_pursuit_compensates_the_current():
 
 def test_pursuit_steers_at_the_target_gate_of_a_course():
     """From the fixed start, pursuit of the slalom's target gates passes all three in order."""
-    from shiprl.baselines import make_baseline
-    from shiprl.rollout import rollout
+    from shiprl.evaluation.baselines import make_baseline
+    from shiprl.evaluation.rollout import rollout
 
     result = rollout(make_baseline("pursuit", SLALOM), torch.tensor([FIXED]), SLALOM)
     assert result.outcome[0] == "passed" and int(result.gates_passed[0]) == 3
@@ -412,7 +412,7 @@ def test_pursuit_steers_at_the_target_gate_of_a_course():
 
 # ----------------------------------------------------------------------------- evaluation
 def test_success_by_current_bins_episodes_by_current_speed():
-    from shiprl.rollout import RolloutResult, success_by_current
+    from shiprl.evaluation.rollout import RolloutResult, success_by_current
 
     speeds = np.array([0.1, 0.4, 0.6, 1.9, 1.7, 1.6])
     starts = np.zeros((6, 6))
@@ -426,8 +426,8 @@ def test_success_by_current_bins_episodes_by_current_speed():
 
 
 def test_evaluation_reads_starts_with_currents_and_uses_them(tmp_path):
-    from shiprl.evaluate import make_starts, write_starts_csv
-    from shiprl.rollout import rollout
+    from shiprl.evaluation.evaluate import make_starts, write_starts_csv
+    from shiprl.evaluation.rollout import rollout
 
     given = torch.tensor([[500.0, 500.0, 0.0, 0.0, 1.5, 0.0], [500.0, 500.0, 0.0, 0.0, 0.0, 0.0]])
     path = write_starts_csv(tmp_path / "starts.csv", given)
@@ -445,9 +445,9 @@ def test_evaluation_reads_starts_with_currents_and_uses_them(tmp_path):
 
 
 def test_exported_policy_records_its_layout_and_evaluate_refuses_another_task(tmp_path):
-    from shiprl.evaluate import evaluate_policy, load_policy
-    from shiprl.export import export_policy
+    from shiprl.evaluation.evaluate import evaluate_policy, load_policy
     from shiprl.models import DDPGActor
+    from shiprl.training.export import export_policy
 
     actor = DDPGActor(CURRENT, features="gate")
     path = export_policy(actor, CURRENT.max_rate, tmp_path / "policy.pt",

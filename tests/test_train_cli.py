@@ -223,6 +223,10 @@ def test_config_resolves_from_a_non_editable_install_in_any_directory(tmp_path):
          str(target), str(ROOT)], capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stderr[-2000:]
     assert (target / "shiprl" / "conf" / "algo" / "naf.yaml").is_file()
+    # every module of the source tree is installed (pyproject.toml lists the packages by name)
+    sources = {p.relative_to(ROOT) for p in (ROOT / "shiprl").rglob("*.py")}
+    installed = {p.relative_to(target) for p in (target / "shiprl").rglob("*.py")}
+    assert sources - installed == set()
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     env = {**os.environ, "PYTHONPATH": str(target)}
@@ -254,7 +258,7 @@ def test_resuming_a_finished_run_redoes_only_its_outputs(tmp_path):
 
 def test_warm_up_frames_go_into_the_replay_buffer(tmp_path):
     from shiprl.configs import compose_config
-    from shiprl.trainer import build
+    from shiprl.training.trainer import build
 
     cfg = compose_config([*TINY, "collector.total_frames=384", "collector.init_random_frames=256",
                           "eval.every_frames=0", "trainer.updates_per_frame=0.5"])
@@ -268,7 +272,7 @@ def test_warm_up_frames_go_into_the_replay_buffer(tmp_path):
 @pytest.mark.parametrize("algo", ["naf", "ddpg"])
 def test_the_replay_buffer_stores_only_what_the_loss_reads(tmp_path, algo):
     from shiprl.configs import compose_config
-    from shiprl.trainer import build
+    from shiprl.training.trainer import build
 
     cfg = compose_config([*TINY, f"algo={algo}", "collector.total_frames=256",
                           "eval.every_frames=0", "trainer.early_stop.target_success=null"])
@@ -294,7 +298,7 @@ def validation_results(run_dir: Path, policy_file: str) -> tuple[float, float]:
     from omegaconf import OmegaConf
 
     from shiprl.envs import sample_starts
-    from shiprl.rollout import rollout, summarize
+    from shiprl.evaluation.rollout import rollout, summarize
     from shiprl.validation import reward_params, ship_params
 
     cfg = OmegaConf.load(run_dir / "config.yaml")
@@ -340,7 +344,7 @@ def test_policy_pt_is_the_best_validated_policy_and_policy_last_the_last(tmp_pat
 
 def test_validation_and_test_starts_are_disjoint():
     from shiprl.configs import compose_config
-    from shiprl.trainer import evaluation_starts
+    from shiprl.training.trainer import evaluation_starts
     from shiprl.validation import ship_params
 
     cfg = compose_config([])
@@ -434,7 +438,7 @@ def test_a_refused_resume_leaves_the_run_folder_byte_for_byte(tmp_path):
 def test_a_bug_while_building_keeps_its_traceback_and_the_run_folder(tmp_path):
     run_dir = tmp_path / "run"
     code = (
-        "import sys, shiprl.trainer as t\n"
+        "import sys, shiprl.training.trainer as t\n"
         "def broken(*args, **kwargs):\n"
         "    raise ValueError('a bug, not a bad value')\n"
         "t.make_collector = broken\n"
@@ -470,7 +474,7 @@ def test_a_killed_and_resumed_run_is_the_uninterrupted_run(tmp_path):
         time.sleep(0.02)
     proc.kill()  # SIGKILL
     assert proc.wait().returncode == -signal.SIGKILL
-    from shiprl.trainer import checkpoint_frames, usable_checkpoint
+    from shiprl.training.trainer import checkpoint_frames, usable_checkpoint
 
     newest, _ = usable_checkpoint(killed)
     assert checkpoint_frames(newest) < 2048  # it was really interrupted

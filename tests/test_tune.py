@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from shiprl.objective import objective
+from shiprl.training.objective import objective
 from tests.commands import run_module
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from shiprl.tuning import build_table, load_settings, main, setting_of
+from shiprl.analysis.tuning import build_table, load_settings, main, setting_of
 
 
 def _job(folder: Path, number: int, overrides: list[str], seed: int, reached: int | None,

@@ -9,7 +9,7 @@ gamma: 0.99                  # discount factor
 tau: 0.005                   # soft target update rate of the critics
 features: gate               # network input: "gate" (normalised state + bearing and distance to the gate) or "state"
 noise: none                  # exploration: none, the stochastic actor explores (ou | gaussian add noise)
-prior: none                  # none | pursuit | cog_pursuit: learn a correction added to that baseline's action (residual learning; shiprl/residual.py)
+prior: none                  # none | pursuit | cog_pursuit: learn a correction added to that baseline's action (residual learning; shiprl/training/residual.py)
 clip_grad_norm: null         # gradient-norm clipping (null = none)
 actor_hidden: [200, 200]     # actor hidden layers (ReLU); heads for the Gaussian's loc and scale
 critic_hidden: [400, 300]    # each critic's hidden layers; the action enters at the second one

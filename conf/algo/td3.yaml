@@ -8,7 +8,7 @@ gamma: 0.99                  # discount factor
 tau: 0.005                   # soft target update rate (applied with each actor update)
 features: gate               # network input: "gate" (normalised state + bearing and distance to the gate) or "state"
 noise: ou                    # exploration noise: ou (the paper's) | gaussian | none (see the exploration section)
-prior: none                  # none | pursuit | cog_pursuit: learn a correction added to that baseline's action (residual learning; shiprl/residual.py)
+prior: none                  # none | pursuit | cog_pursuit: learn a correction added to that baseline's action (residual learning; shiprl/training/residual.py)
 clip_grad_norm: null         # gradient-norm clipping (null = none)
 actor_hidden: [200, 200]     # actor hidden layers (ReLU), tanh output (the paper's DDPG sizes)
 critic_hidden: [400, 300]    # each critic's hidden layers; the action enters at the second one

@@ -12,7 +12,7 @@ additions:
   chosen ``algo`` (NAF's ``lr``; DDPG's and TD3's ``actor_lr`` and ``critic_lr``; SAC's also
   ``alpha_lr``) is searched log-uniformly within :data:`LR_FACTOR` of its configured value.
 
-Trials maximise :func:`shiprl.objective.objective` (the task's return value). Needs the
+Trials maximise :func:`shiprl.training.objective.objective` (the task's return value). Needs the
 ``tune`` extra: ``pip install "shiprl[tune]"`` (hydra-optuna-sweeper).
 """
 

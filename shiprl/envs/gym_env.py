@@ -154,6 +154,6 @@ class ShipSteeringGymEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        from shiprl.render import render_field
+        from shiprl.analysis.render import render_field
 
         return render_field(self.params, [np.asarray(self._path)], self._state[0].numpy())

@@ -166,7 +166,7 @@ class ShipSteeringEnv(EnvBase):
         self.dtype = dtype
         self.check_actions = check_actions
         if compile:
-            from shiprl.compile import compile_column_major
+            from shiprl.training.compile import compile_column_major
 
             self._course_step = compile_column_major(course_step, dynamic=False)
         else:

@@ -2,7 +2,7 @@
 # hydra_plugins/shiprl_plugins/tune_sweeper.py.
 # Searches the settings that decide how soon a controller is good: the learner's learning
 # rates, the update ratio, the batch size and the number of ships. Each trial is one training
-# run (its folder: hydra.sweep.dir/<trial>); it maximises shiprl.objective (validation only).
+# run (its folder: hydra.sweep.dir/<trial>); it maximises shiprl.training.objective (validation only).
 #   python -m shiprl -m hydra/sweeper=tune algo=naf hydra.sweep.dir=outputs/tune/naf
 # The same command again continues the search in that folder (SQLite storage).
 defaults:

@@ -78,9 +78,9 @@ def pursuit_path(params: ShipParams | None = None, start=None) -> np.ndarray:
     sailing from ``start`` (default: the fixed start) until the episode ends."""
     import torch
 
-    from shiprl.baselines import PursuitController
     from shiprl.envs.ship_env import FIXED_START
-    from shiprl.rollout import rollout
+    from shiprl.evaluation.baselines import PursuitController
+    from shiprl.evaluation.rollout import rollout
 
     params = params or ShipParams()
     starts = torch.tensor([FIXED_START if start is None else start], dtype=torch.float32)
@@ -91,7 +91,7 @@ def save_field_picture(path="docs/field.png", params: ShipParams | None = None,
                        size_px: int = 600) -> np.ndarray:
     """Save a picture of the field and the gate with the pursuit path from the fixed start.
 
-    Returns the drawn path. Command line: ``python -m shiprl.render [PATH]``.
+    Returns the drawn path. Command line: ``python -m shiprl.analysis.render [PATH]``.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure

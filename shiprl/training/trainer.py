@@ -31,11 +31,12 @@ from torchrl.objectives import SoftUpdate
 from torchrl.trainers import ReplayBufferTrainer, Trainer, UpdateWeights
 
 from shiprl.algorithms import ALGORITHMS, Algorithm
-from shiprl.compile import compile_policy
 from shiprl.envs import RewardParams, ShipParams, ShipSteeringEnv, sample_starts
 from shiprl.envs.task import observation_layout, sample_currents
-from shiprl.export import export_policy
-from shiprl.hooks import (
+from shiprl.evaluation.rollout import rollout, success_by_current, summarize
+from shiprl.training.compile import compile_policy
+from shiprl.training.export import export_policy
+from shiprl.training.hooks import (
     ActionCheck,
     EpisodeRecorder,
     ExplorationAnnealer,
@@ -45,8 +46,7 @@ from shiprl.hooks import (
     RunClock,
     TargetUpdater,
 )
-from shiprl.residual import PriorAction, greedy_policy, make_prior, prior_name
-from shiprl.rollout import rollout, success_by_current, summarize
+from shiprl.training.residual import PriorAction, greedy_policy, make_prior, prior_name
 from shiprl.validation import (
     ConfigError,
     reward_params,
@@ -65,7 +65,7 @@ def make_env(cfg: DictConfig, params: ShipParams, reward: RewardParams,
     """Batched ship environment(s) with the transforms the pipeline needs: InitTracker (the
     OU noise restarts with each episode), RewardSum (episode returns) and, with
     ``algo.prior``, PriorAction (the action corrects the prior's). Actions are checked
-    once per collected batch (:class:`shiprl.hooks.ActionCheck`), not on every step."""
+    once per collected batch (:class:`shiprl.training.hooks.ActionCheck`), not on every step."""
 
     def one_env() -> ShipSteeringEnv:
         return ShipSteeringEnv(cfg.env.num_ships, init=cfg.env.init, params=params,
@@ -426,6 +426,6 @@ def _no_nan(value):
 
 
 def write_figures(run_dir: Path) -> None:
-    from shiprl.plots import write_run_figures  # matplotlib is imported only when drawing
+    from shiprl.analysis.plots import write_run_figures  # matplotlib is imported only when drawing
 
     write_run_figures(run_dir)

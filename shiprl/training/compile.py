@@ -151,7 +151,7 @@ class UpdateStep:
         options: :class:`CompileOptions` (or a mapping of its keys).
 
     Calling ``step(batch, optim_step)`` returns the detached losses with ``grad_norm``, or
-    raises :class:`shiprl.hooks.NonFiniteLossError` before applying a non-finite step.
+    raises :class:`shiprl.training.hooks.NonFiniteLossError` before applying a non-finite step.
     """
 
     def __init__(self, algorithm, optimizer: torch.optim.Optimizer, target_update=None,
@@ -236,7 +236,7 @@ class UpdateStep:
     __call__ = step
 
     def _non_finite(self, losses: TensorDictBase, optim_step: int, where: str):
-        from shiprl.hooks import NonFiniteLossError
+        from shiprl.training.hooks import NonFiniteLossError
 
         suffix = f" {where}" if where else ""
         for key in _loss_keys(losses, None):

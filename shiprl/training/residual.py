@@ -18,8 +18,8 @@ from tensordict import TensorDictBase
 from torch import nn
 from torchrl.envs import Transform
 
-from shiprl.baselines import make_baseline
 from shiprl.envs.dynamics import ShipParams
+from shiprl.evaluation.baselines import make_baseline
 
 PRIORS = ("none", "pursuit", "cog_pursuit")  # algo.prior: the deterministic baselines
 

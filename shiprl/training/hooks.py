@@ -18,9 +18,9 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.trainers import DefaultOptimizationStepper, Trainer, TrainerHookBase
 
-from shiprl.compile import CompileOptions, ForeachSoftUpdate, make_update
 from shiprl.envs.dynamics import check_action
-from shiprl.rollout import rollout, summarize
+from shiprl.evaluation.rollout import rollout, summarize
+from shiprl.training.compile import CompileOptions, ForeachSoftUpdate, make_update
 
 EPISODE_COLUMNS = ["episode", "frames", "return", "length", "success", "out_of_bounds",
                    "timed_out"]
@@ -365,12 +365,12 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
 
     The algorithm computes the losses and says which of them this step back-propagates
     (TD3's delayed actor); every term is still returned, so the logged means stay complete.
-    The step runs as :class:`shiprl.compile.UpdateStep` (built at the first step, over the
+    The step runs as :class:`shiprl.training.compile.UpdateStep` (built at the first step, over the
     trainer's optimiser): losses, backward, gradient norm (clipped with the trainer's
     ``clip_norm``), one host check of the loss and the norm, the optimiser step, and, when a
     ``target_update`` (TorchRL ``SoftUpdate``) is given, the soft update the algorithm asks
     for, as one foreach operation (register no :class:`TargetUpdater` then).
-    ``compile_cfg``: the ``compile`` options (:class:`shiprl.compile.CompileOptions`).
+    ``compile_cfg``: the ``compile`` options (:class:`shiprl.training.compile.CompileOptions`).
     """
 
     def __init__(self, algorithm, target_update=None, compile_cfg=None):
@@ -381,7 +381,7 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
         self._optimizer = None
 
     def update_step(self, trainer: Trainer):
-        """The :class:`shiprl.compile.UpdateStep` over ``trainer.optimizer``."""
+        """The :class:`shiprl.training.compile.UpdateStep` over ``trainer.optimizer``."""
         if self._update is None or self._optimizer is not trainer.optimizer:
             clip = trainer.clip_norm if trainer.clip_grad_norm else None
             self._update = make_update(self.algorithm, trainer.optimizer, self.target_update,
@@ -397,7 +397,8 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
 class TargetUpdater(StatelessHook):
     """The soft target update after each optimisation step the algorithm asks it for
     (TorchRL's ``TargetNetUpdaterHook.register`` would attach it once per batch), as one
-    ``torch._foreach_lerp_`` over the targets (:class:`shiprl.compile.ForeachSoftUpdate`)."""
+    ``torch._foreach_lerp_`` over the targets
+    (:class:`shiprl.training.compile.ForeachSoftUpdate`)."""
 
     def __init__(self, updater, algorithm):
         self.updater, self.algorithm = updater, algorithm

@@ -1,0 +1,666 @@
+"""Throughput benchmarks: ``python -m shiprl.bench [--section env] [--sizes 1,16] [--repeats 5]``.
+
+Each section is a function ``(args) -> None`` that prints its own table, registered in
+:data:`SECTIONS` by name (use :func:`section` as a decorator to add one); ``main()`` runs the
+requested sections, all of them by default.
+
+Section ``env``: environment frames per second (one frame = one ship-step) for N ships at once,
+
+- ``env.step``: a Python loop of ``env.step`` with a random action, taking ``["next"]``;
+- ``env.rollout``: ``env.rollout(T, break_when_any_done=False)`` (random policy, auto-reset);
+- ``Collector``: ``torchrl.collectors.Collector`` with ``policy=None`` (random policy),
+  ``frames_per_batch = N * T``, one batch timed per repeat;
+- ``bare``: the same equations as plain tensor code, :func:`shiprl.envs.dynamics.transition`
+  in a loop with the same random actions as the ``env.step`` loop;
+
+- ``step, compiled transition``: the ``env.step`` loop with the transition compiled by
+  ``torch.compile`` (:func:`shiprl.training.compile.compiled_transition`, swapped in from outside);
+- ``step, compiled _step``: the ``env.step`` loop with the environment's whole ``_step``
+  compiled (the transition, the reward and the output tensordict);
+- ``compiled transition``: ``bare`` with the compiled transition;
+
+each the median over ``--repeats`` timed repeats after one warm-up (which compiles; the
+repeats go round-robin, so that all see the same machine load), and ``step/bare``, the ratio
+of the time per step of ``env.step`` to that of ``bare``. Above N = 65536 (default sizes end
+at 1,048,576) rollout and Collector are left out and T is 10.
+
+Section ``optim``: optimisation steps per second (batch 256, the paper's sizes) of the
+pipeline's learners, of its DDPG update as it ran before :mod:`shiprl.training.compile`, of a plain
+PyTorch DDPG loop and of Stable-Baselines3's DDPG, TD3 and SAC (``pip install .[bench]``), all
+round-robin in one process, for each ``--optim-threads``; and the FLOP bound: torch sgemm
+timed at every matrix product of the DDPG update (forward and backward, batch 256) gives the
+measured GFLOP/s, and the update's FLOP count divided by it the updates/s bound.
+
+Section ``train``: end-to-end training throughput of each learner.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import platform
+import statistics
+import time
+from collections.abc import Callable
+
+import torch
+
+from shiprl.envs.dynamics import ShipParams, transition
+from shiprl.envs.ship_env import ShipSteeringEnv
+
+SECTIONS: dict[str, Callable[[argparse.Namespace], None]] = {}
+DEFAULT_SIZES = (1, 16, 1024, 65536, 1 << 20)
+MAX_COLLECTED = 65536  # the largest N whose rollout and Collector batch are timed
+MIN_COMPILED = 1024  # the smallest N whose compiled steps are timed
+
+
+def section(name: str):
+    """Register ``fn(args)`` as the benchmark section ``name``."""
+
+    def register(fn):
+        SECTIONS[name] = fn
+        return fn
+
+    return register
+
+
+def steps_for(n: int, frames: int = 1 << 19, low: int = 50, high: int = 1000) -> int:
+    """How many steps T to time for N ships: about ``frames`` ship-steps, within [low, high]
+    (10 steps at most above 2**16 ships, where one step is already a million frames)."""
+    if n > MAX_COLLECTED:
+        return 10
+    return max(low, min(high, frames // n))
+
+
+def median_rates(runners: dict[str, Callable[[], int]], repeats: int) -> dict[str, float]:
+    """Median frames/s of each runner (a function returning the frames it produced).
+
+    Every runner is warmed up once, then the timed repeats go round-robin over the runners so
+    that all of them see the same machine conditions (load, allocator state).
+    """
+    for run in runners.values():
+        run()
+    rates: dict[str, list[float]] = {name: [] for name in runners}
+    for _ in range(repeats):
+        for name, run in runners.items():
+            start = time.perf_counter()
+            frames = run()
+            rates[name].append(frames / (time.perf_counter() - start))
+    return {name: statistics.median(values) for name, values in rates.items()}
+
+
+def si(value: float) -> str:
+    for scale, suffix in ((1e9, "G"), (1e6, "M"), (1e3, "k")):
+        if value >= scale:
+            return f"{value / scale:.3g}{suffix}"
+    return f"{value:.3g}"
+
+
+def print_table(header: list[str], rows: list[list[str]]) -> None:
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
+
+    def line(cells: list[str]) -> str:
+        return "| " + " | ".join(c.rjust(w) for c, w in zip(cells, widths, strict=True)) + " |"
+
+    print(line(header))
+    print("|" + "|".join("-" * (w + 1) + ":" for w in widths) + "|")
+    for row in rows:
+        print(line(row))
+
+
+# ----------------------------------------------------------------------------- env section
+def _env(n: int) -> ShipSteeringEnv:
+    # random starts; the default time limit (5000 steps) so that auto-resets happen as in
+    # training, out-of-field ships included
+    return ShipSteeringEnv(num_ships=n, init="random", params=ShipParams(), seed=0)
+
+
+def _random_actions(n: int, params: ShipParams, generator: torch.Generator) -> torch.Tensor:
+    return (torch.rand(n, 1, generator=generator) * 2 - 1) * params.max_rate
+
+
+def step_runner(n: int, steps: int) -> Callable[[], int]:
+    env = _env(n)
+    generator = torch.Generator().manual_seed(0)
+    td = env.reset()
+
+    def run() -> int:
+        nonlocal td
+        for _ in range(steps):
+            td["action"] = _random_actions(n, env.params, generator)
+            td = env.step(td)["next"]
+        return n * steps
+
+    return run
+
+
+def bare_runner(n: int, steps: int) -> Callable[[], int]:
+    params = ShipParams()
+    generator = torch.Generator().manual_seed(0)
+    state = _env(n).reset()["observation"]
+
+    def run() -> int:
+        nonlocal state
+        for _ in range(steps):
+            state = transition(state, _random_actions(n, params, generator), params).next_state
+        return n * steps
+
+    return run
+
+
+def rollout_runner(n: int, steps: int) -> Callable[[], int]:
+    env = _env(n)
+
+    def run() -> int:
+        data = env.rollout(steps, break_when_any_done=False)
+        return data.numel()
+
+    return run
+
+
+def collector_runner(n: int, steps: int, batches: int) -> tuple[Callable[[], int], object]:
+    """A runner yielding one collector batch of ``n * steps`` frames per call, ``batches``
+    calls at most, and the collector (to shut down)."""
+    from torchrl.collectors import Collector
+
+    frames = n * steps
+    collector = Collector(
+        _env(n), policy=None, frames_per_batch=frames, total_frames=frames * batches,
+        track_traj_ids=False,  # as the trainer's collector
+    )
+    iterator = iter(collector)
+
+    def run() -> int:
+        return next(iterator).numel()
+
+    return run, collector
+
+
+def compiled_bare_runner(n: int, steps: int, transition_fn) -> Callable[[], int]:
+    """``bare`` with a compiled transition (:func:`shiprl.training.compile.compiled_transition`)."""
+    params = ShipParams()
+    generator = torch.Generator().manual_seed(0)
+    state = _env(n).reset()["observation"]
+
+    def run() -> int:
+        nonlocal state
+        for _ in range(steps):
+            state = transition_fn(state, _random_actions(n, params, generator),
+                                  params).next_state
+        return n * steps
+
+    return run
+
+
+def compiled_step_runner(n: int, steps: int, transition_fn=None) -> Callable[[], int]:
+    """The ``env.step`` loop with the environment's transition replaced by the compiled one
+    (``transition_fn``), or, when None, with the environment's whole ``_step`` compiled."""
+    from shiprl.training.compile import transition_replaced
+
+    env = _env(n)
+    if transition_fn is None:
+        env._step = torch.compile(env._step)
+    generator = torch.Generator().manual_seed(0)
+    td = env.reset()
+
+    def run() -> int:
+        nonlocal td
+        with (transition_replaced(transition_fn) if transition_fn is not None
+              else contextlib.nullcontext()):
+            for _ in range(steps):
+                td["action"] = _random_actions(n, env.params, generator)
+                td = env.step(td)["next"]
+        return n * steps
+
+    return run
+
+
+def _quiet_dynamo() -> None:
+    """torch.compile warns once per graph break (the transition's non-finite action check is
+    one, on purpose); keep the tables readable."""
+    import logging
+
+    logging.getLogger("torch._dynamo").setLevel(logging.ERROR)
+
+
+@section("env")
+def env_section(args: argparse.Namespace) -> None:
+    from shiprl.training.compile import compiled_transition
+
+    _quiet_dynamo()
+    print("## env: frames/s (ship-steps per second), median of "
+          f"{args.repeats} repeats, torch threads {torch.get_num_threads()}")
+    compiled = compiled_transition()
+    rows = []
+    for n in args.sizes:
+        steps = steps_for(n)
+        big = n > MAX_COLLECTED
+        collect = collector = None
+        if not big:
+            collect, collector = collector_runner(n, steps, args.repeats + 1)
+        runners = {"step": step_runner(n, steps)}
+        if not big:
+            runners.update(rollout=rollout_runner(n, steps), collector=collect)
+        start = time.perf_counter()
+        if n >= MIN_COMPILED:
+            runners["compiled step"] = compiled_step_runner(n, steps, compiled)
+            runners["compiled _step"] = compiled_step_runner(n, steps)
+        runners["bare"] = bare_runner(n, steps)
+        if n >= MIN_COMPILED:
+            runners["compiled bare"] = compiled_bare_runner(n, steps, compiled)
+        try:
+            rate = median_rates(runners, args.repeats)
+        finally:
+            if collector is not None:
+                collector.shutdown()
+        elapsed = time.perf_counter() - start
+
+        def cell(key, rate=rate):
+            return si(rate[key]) if key in rate else "-"
+
+        rows.append([str(n), str(steps), cell("step"), cell("rollout"), cell("collector"),
+                     f"{rate['collector'] / rate['step']:.0%}" if "collector" in rate else "-",
+                     cell("compiled step"), cell("compiled _step"), cell("bare"),
+                     cell("compiled bare"), f"{rate['bare'] / rate['step']:.2f}"])
+        print(f"  N={n} done ({elapsed:.0f} s with compiling)", flush=True)
+    print()
+    print_table(["N", "T", "env.step", "env.rollout", "Collector", "Collector/step",
+                 "step, compiled transition", "step, compiled _step", "bare transition",
+                 "compiled transition", "step/bare time"], rows)
+    print(f"\nRollout and Collector are left out above N = {MAX_COLLECTED} (their batch of "
+          f"N x T frames would take gigabytes), the compiled runs below N = {MIN_COMPILED}.")
+    print()
+
+
+# ----------------------------------------------------------------------------- learning
+BATCH = 256
+SB3_MISSING = "not installed (pip install .[bench])"
+
+
+def _learning_setup(algo: str, overrides: tuple[str, ...] = (), all_keys: bool = False):
+    """The pipeline's learner, replay buffer (51,200 transitions from random-action
+    rollouts; as the trainer stores them, only the loss's keys, or with ``all_keys`` every
+    key the collector writes, as the pipeline did before), Adam and soft update, at the
+    paper's sizes and batch 256."""
+    from hydra.utils import instantiate
+    from torchrl.objectives import SoftUpdate
+
+    from shiprl.configs import compose_config
+    from shiprl.training.trainer import make_env, make_learner, replay_transitions
+    from shiprl.validation import reward_params, ship_params
+
+    cfg = compose_config([f"algo={algo}", "env.num_ships=256", *overrides])
+    params = ship_params(cfg)
+    torch.manual_seed(0)
+    env = make_env(cfg, params, reward_params(cfg))
+    learner = make_learner(cfg, params)
+    buffer = instantiate(cfg.replay_buffer)
+    buffer.extend(replay_transitions(env.rollout(200, break_when_any_done=False),
+                                     None if all_keys else learner.loss.in_keys))
+    optimizer = instantiate(cfg.optimizer)(learner.param_groups())
+    return learner, buffer, optimizer, SoftUpdate(learner.loss, tau=cfg.algo.tau), cfg
+
+
+def eager_update_runner(algo: str, updates: int) -> Callable[[], int]:
+    """The update as the pipeline ran it before :mod:`shiprl.training.compile`: TorchRL's loss
+    module, the optimiser config's Adam (torch's for-loop Adam on the CPU) and TorchRL's
+    ``SoftUpdate`` (one ``lerp_`` per tensor)."""
+    learner, buffer, optimizer, target_update, cfg = _learning_setup(algo, all_keys=True)
+    learner._fused = None  # DDPG: TorchRL's DDPGLoss, not the fused losses
+    clip = cfg.algo.clip_grad_norm
+
+    params = [p for g in optimizer.param_groups for p in g["params"]]
+    count = 0
+
+    def run() -> int:
+        nonlocal count
+        for _ in range(updates):
+            count += 1  # the learner's own schedule (TD3: actor and targets every 2nd step)
+            losses = learner.loss(buffer.sample())
+            applied = learner.applied_losses(count)
+            sum(v for k, v in losses.items()
+                if k.startswith("loss") and (applied is None or k in applied)).backward()
+            if clip is not None:
+                torch.nn.utils.clip_grad_norm_(params, clip)
+            optimizer.step()
+            optimizer.zero_grad()
+            if learner.updates_targets(count):
+                target_update.step()
+        return updates
+
+    return run
+
+
+def pipeline_update_runner(algo: str, updates: int, compile_cfg=None,
+                           overrides: tuple[str, ...] = ("optimizer.fused=true",)
+                           ) -> Callable[[], int]:
+    """The update as the trainer runs it now: :class:`shiprl.training.compile.UpdateStep` (the
+    learner's losses, DDPG's fused; the guard's one host check; foreach soft update) with
+    fused Adam, on a replay sample per step."""
+    from shiprl.training.compile import make_update
+
+    learner, buffer, optimizer, target_update, cfg = _learning_setup(algo, overrides)
+    update = make_update(learner, optimizer, target_update, compile_cfg,
+                         clip_norm=cfg.algo.clip_grad_norm)
+    count = 0
+
+    def run() -> int:
+        nonlocal count
+        for _ in range(updates):
+            count += 1
+            update(buffer.sample(), count)
+        return updates
+
+    return run
+
+
+def plain_ddpg_runner(updates: int, batch: int = BATCH) -> Callable[[], int]:
+    """The same DDPG update written as plain PyTorch (no tensordict, no TorchRL)."""
+    import copy
+
+    from shiprl.models import DDPGActor, DDPGCritic
+
+    params = ShipParams()
+    actor, critic = DDPGActor(params), DDPGCritic(params)
+    actor_t, critic_t = copy.deepcopy(actor), copy.deepcopy(critic)
+    opt_a = torch.optim.Adam(actor.parameters(), lr=1e-4)
+    opt_c = torch.optim.Adam(critic.parameters(), lr=1e-3)
+    n = 50_000
+    g = torch.Generator().manual_seed(0)
+    s, s2 = torch.rand(n, 4, generator=g) * 1000, torch.rand(n, 4, generator=g) * 1000
+    a, r = torch.rand(n, 1, generator=g) * 0.5 - 0.25, torch.rand(n, 1, generator=g)
+    term = torch.zeros(n, 1)
+    online = list(actor.parameters()) + list(critic.parameters())
+    target = list(actor_t.parameters()) + list(critic_t.parameters())
+
+    def run() -> int:
+        for _ in range(updates):
+            i = torch.randint(n, (batch,))
+            with torch.no_grad():
+                y = r[i] + 0.99 * (1 - term[i]) * critic_t(s2[i], actor_t(s2[i]))
+            critic_loss = (critic(s[i], a[i]) - y).pow(2).mean()
+            opt_c.zero_grad()
+            critic_loss.backward()
+            opt_c.step()
+            actor_loss = -critic(s[i], actor(s[i])).mean()
+            opt_a.zero_grad()
+            actor_loss.backward()
+            opt_a.step()
+            with torch.no_grad():
+                torch._foreach_lerp_(target, online, 0.001)
+        return updates
+
+    return run
+
+
+def sb3_update_runner(kind: str, updates: int, batch: int = BATCH,
+                      size: int = 51_200) -> Callable[[], int] | None:
+    """Stable-Baselines3's DDPG, TD3 or SAC (``kind``) at the paper's sizes (actor 200, 200;
+    critic 400, 300), timed as ``model.train(gradient_steps=updates, batch_size=batch)`` on
+    a replay buffer filled with ``size`` transitions of the ship environment (random
+    actions); None when stable-baselines3 is not installed."""
+    try:
+        import gymnasium as gym
+        import stable_baselines3 as sb3
+        from stable_baselines3.common.logger import configure
+    except ImportError:
+        return None
+    params = ShipParams()
+    env = ShipSteeringEnv(num_ships=256, init="random", params=params, seed=0)
+    data = env.rollout(size // 256, break_when_any_done=False).reshape(-1)
+    obs_dim = data["observation"].shape[-1]
+
+    class Spaces(gym.Env):  # the spaces SB3 builds its networks from; never stepped
+        observation_space = gym.spaces.Box(-1e4, 1e4, (obs_dim,), dtype="float32")
+        action_space = gym.spaces.Box(-params.max_rate, params.max_rate, (1,),
+                                      dtype="float32")
+
+    cls = {"ddpg": sb3.DDPG, "td3": sb3.TD3, "sac": sb3.SAC}[kind]
+    model = cls("MlpPolicy", Spaces(), buffer_size=size, learning_starts=0, batch_size=batch,
+                policy_kwargs={"net_arch": {"pi": [200, 200], "qf": [400, 300]}},
+                device="cpu", seed=0, verbose=0)
+    model.set_logger(configure(None, []))
+    rb = model.replay_buffer
+    n = data.numel()
+    rb.observations[:n, 0] = data["observation"].numpy()
+    rb.next_observations[:n, 0] = data["next", "observation"].numpy()
+    rb.actions[:n, 0] = (data["action"] / params.max_rate).numpy()  # SB3 stores [-1, 1]
+    rb.rewards[:n, 0] = data["next", "reward"].squeeze(-1).numpy()
+    rb.dones[:n, 0] = data["next", "terminated"].squeeze(-1).numpy()
+    rb.pos, rb.full = 0, True
+
+    def run() -> int:
+        model.train(gradient_steps=updates, batch_size=batch)
+        return updates
+
+    return run
+
+
+# ----------------------------------------------------------------------------- FLOP bound
+def _linear_gemms(batch: int, layers: list[tuple[int, int]], forward: bool = True,
+                  weight_grad: bool = False, input_grad: tuple[bool, ...] = ()) -> list:
+    """The matrix products of a stack of ``nn.Linear`` layers (in, out) at ``batch``:
+    ("fwd", B, K, N) for y = x W^T, ("dx", B, N, K) for dx = dy W, ("dw", N, B, K) for
+    dW = dy^T x. ``input_grad[i]``: whether layer i's input needs a gradient."""
+    out = []
+    for i, (k, n) in enumerate(layers):
+        if forward:
+            out.append(("fwd", batch, k, n))
+        if weight_grad:
+            out.append(("dw", n, batch, k))
+        if i < len(input_grad) and input_grad[i]:
+            out.append(("dx", batch, n, k))
+    return out
+
+
+def ddpg_update_gemms(batch: int = BATCH, features: int = 8, actor=(200, 200),
+                      critic=(400, 300)) -> list[tuple[str, int, int, int]]:
+    """Every matrix product of one DDPG update as TorchRL's ``DDPGLoss`` computes it:
+    critic on (s, a), target actor and target critic on s', actor on s, critic on (s, mu(s));
+    the backward passes of the value loss (critic weights) and of the actor loss (through
+    the critic's inputs, into the actor's weights)."""
+    a_layers = [(features, actor[0]), (actor[0], actor[1]), (actor[1], 1)]
+    c_layers = [(features, critic[0]), (critic[0] + 1, critic[1]), (critic[1], 1)]
+    gemms = []
+    gemms += _linear_gemms(batch, c_layers)  # Q(s, a)
+    gemms += _linear_gemms(batch, a_layers)  # mu'(s')
+    gemms += _linear_gemms(batch, c_layers)  # Q'(s', mu'(s'))
+    gemms += _linear_gemms(batch, a_layers)  # mu(s)
+    gemms += _linear_gemms(batch, c_layers)  # Q(s, mu(s))
+    # value loss backward: critic weights, inputs of layers 2 and 3
+    gemms += _linear_gemms(batch, c_layers, False, True, (False, True, True))
+    # actor loss backward: through the critic's layers 3 and 2 (detached weights), then the
+    # actor's weights and the inputs of its layers 2 and 3
+    gemms += _linear_gemms(batch, c_layers, False, False, (False, True, True))
+    gemms += _linear_gemms(batch, a_layers, False, True, (False, True, True))
+    return gemms
+
+
+def gemm_seconds(kind: str, m: int, k: int, n: int, repeats: int = 7,
+                 calls: int = 20) -> float:
+    """Median seconds of one torch sgemm of the shape and layout the update uses:
+    ``addmm(b, x, W.t())`` (fwd), ``mm(dy, W)`` (dx), ``mm(dy.t(), x)`` (dw)."""
+    g = torch.Generator().manual_seed(0)
+    if kind == "fwd":  # x [m, k], W [n, k]
+        x, w, b = torch.randn(m, k, generator=g), torch.randn(n, k, generator=g), torch.randn(n)
+
+        def op():
+            return torch.addmm(b, x, w.t())
+    elif kind == "dx":  # dy [m, k] @ W [k, n]
+        dy, w = torch.randn(m, k, generator=g), torch.randn(k, n, generator=g)
+
+        def op():
+            return torch.mm(dy, w)
+    else:  # dw: dy^T [m, k] (dy [k, m]) @ x [k, n]
+        dy, x = torch.randn(k, m, generator=g), torch.randn(k, n, generator=g)
+
+        def op():
+            return torch.mm(dy.t(), x)
+    for _ in range(3):
+        op()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(calls):
+            op()
+        times.append((time.perf_counter() - start) / calls)
+    return statistics.median(times)
+
+
+def flop_bound(gemms) -> tuple[float, float, float]:
+    """(FLOPs of one update, measured sgemm GFLOP/s over its products, updates/s bound)."""
+    seconds: dict[tuple, float] = {}
+    for gemm in gemms:
+        if gemm not in seconds:
+            seconds[gemm] = gemm_seconds(*gemm)
+    total = sum(seconds[g] for g in gemms)
+    flops = sum(2 * m * k * n for _, m, k, n in gemms)
+    return flops, flops / total / 1e9, 1.0 / total
+
+
+@section("optim")
+def optim_section(args: argparse.Namespace) -> None:
+    """Optimisation steps per second at the paper's sizes (batch 256): replay sampling,
+    loss, backward, Adam and the soft target update; the pipeline's learners, its DDPG as
+    run before (eager), plain PyTorch and Stable-Baselines3, round-robin in one process, for
+    each thread count; and the FLOP bound of the DDPG update measured on this machine."""
+    steps = 50
+    print(f"## optim: optimisation steps/s (batch {BATCH}, paper sizes), median of "
+          f"{args.repeats} repeats of {steps} steps, round-robin in one process")
+    runners: dict[str, Callable[[], int] | None] = {
+        "DDPG (pipeline)": pipeline_update_runner("ddpg", steps),
+        "DDPG (before)": eager_update_runner("ddpg", steps),
+        "SB3 DDPG": sb3_update_runner("ddpg", steps),
+        "TD3 (pipeline)": pipeline_update_runner("td3", steps),
+        "SB3 TD3": sb3_update_runner("td3", steps),
+        "NAF (pipeline)": pipeline_update_runner("naf", steps),
+        "SAC (pipeline)": pipeline_update_runner("sac", steps),
+        "SAC (TorchRL's SACLoss)": pipeline_update_runner(
+            "sac", steps, overrides=("optimizer.fused=true", "algo.fused_loss=false")),
+        "SB3 SAC": sb3_update_runner("sac", steps),
+        "DDPG (plain PyTorch)": plain_ddpg_runner(steps),
+    }
+    compile_seconds = {}
+    if args.compile:
+        _quiet_dynamo()
+        for algo in ("ddpg", "naf"):
+            run = pipeline_update_runner(algo, steps, {"enabled": True})
+            start = time.perf_counter()
+            run()  # compiles
+            compile_seconds[algo] = time.perf_counter() - start
+            runners[f"{algo.upper()} (pipeline, compiled)"] = run
+    present = {k: v for k, v in runners.items() if v is not None}
+    before = torch.get_num_threads()
+    gemms = ddpg_update_gemms()
+    table: dict[int, dict[str, float]] = {}
+    bounds: dict[int, tuple[float, float, float]] = {}
+    for threads in args.optim_threads:
+        torch.set_num_threads(threads)
+        table[threads] = median_rates(present, args.repeats)
+        bounds[threads] = flop_bound(gemms)
+    torch.set_num_threads(before)
+    header = ["", *(f"{t} thread{'s' if t > 1 else ''}" for t in args.optim_threads)]
+    rows = []
+    for name in runners:
+        rows.append([name] + [SB3_MISSING if name not in present else
+                              f"{table[t][name]:.0f}" for t in args.optim_threads])
+    for name, base in (("DDPG pipeline / SB3 DDPG", "SB3 DDPG"),
+                       ("DDPG pipeline / before", "DDPG (before)"),
+                       ("TD3 pipeline / SB3 TD3", "SB3 TD3"),
+                       ("SAC pipeline / SB3 SAC", "SB3 SAC")):
+        rows.append([name] + ["-" if base not in present else
+                              f"{table[t][name.split()[0] + ' (pipeline)'] / table[t][base]:.2f}"
+                              for t in args.optim_threads])
+    rows.append(["sgemm GFLOP/s (DDPG update's shapes)"]
+                + [f"{bounds[t][1]:.1f}" for t in args.optim_threads])
+    rows.append([f"FLOP bound, DDPG ({bounds[args.optim_threads[0]][0] / 1e6:.0f} MFLOP)"]
+                + [f"{bounds[t][2]:.0f}" for t in args.optim_threads])
+    rows.append(["DDPG pipeline / FLOP bound"]
+                + [f"{table[t]['DDPG (pipeline)'] / bounds[t][2]:.0%}"
+                   for t in args.optim_threads])
+    print_table(header, rows)
+    for algo, seconds in compile_seconds.items():
+        print(f"\n{algo.upper()} (pipeline, compiled): torch.compile of the update took "
+              f"{seconds:.0f} s (first 50 steps, one thread)", end="")
+    print("\n\nDDPG, TD3 and SAC (pipeline) compute their losses with one critic pass on the "
+          "replay states\n(shiprl.algorithms.fused): fewer FLOPs than the bound's DDPGLoss "
+          "update counts.")
+    print()
+
+
+@section("train")
+def train_section(args: argparse.Namespace) -> None:
+    """End-to-end training throughput: the whole trainer graph (collector, replay, updates,
+    soft updates, hooks) on 5120 frames after 1024 warm-up frames, defaults otherwise."""
+    import tempfile
+
+    from shiprl.configs import compose_config
+    from shiprl.training.trainer import build
+
+    print(f"## train: end-to-end training throughput (defaults, threads "
+          f"{torch.get_num_threads()}), median of {min(args.repeats, 3)} runs")
+    rows = []
+    for algo in ("ddpg", "naf", "td3", "sac"):
+        fps, ups = [], []
+        for _ in range(min(args.repeats, 3)):
+            cfg = compose_config([
+                f"algo={algo}", "collector.total_frames=6144",
+                "collector.init_random_frames=1024", "eval.every_frames=0",
+                "trainer.progress_bar=false", f"threads={torch.get_num_threads()}",
+            ])
+            with tempfile.TemporaryDirectory() as run_dir:
+                graph = build(cfg, run_dir)
+                start = time.perf_counter()
+                graph.trainer.train()
+                elapsed = time.perf_counter() - start
+            fps.append(graph.trainer.collected_frames / elapsed)
+            ups.append(graph.trainer._optim_count / elapsed)
+        rows.append([algo, f"{statistics.median(fps):.0f}", f"{statistics.median(ups):.0f}"])
+    print_table(["algo", "frames/s", "optimisation steps/s"], rows)
+    print()
+
+
+# ----------------------------------------------------------------------------- entry point
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="python -m shiprl.bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--section", action="append", choices=sorted(SECTIONS),
+                        help="section(s) to run; repeat the option for several (default: all)")
+    parser.add_argument("--sizes", default=",".join(map(str, DEFAULT_SIZES)),
+                        type=lambda s: [int(v) for v in s.split(",") if v],
+                        help="comma-separated numbers of ships N (default: %(default)s)")
+    parser.add_argument("--repeats", type=int, default=5,
+                        help="timed repeats per measurement, the median is shown (default 5)")
+    parser.add_argument("--optim-threads", default="1,2",
+                        type=lambda s: [int(v) for v in s.split(",") if v],
+                        help="thread counts compared by the optim section (default: %(default)s)")
+    parser.add_argument("--compile", action="store_true",
+                        help="optim section: also time the torch.compile'd DDPG and NAF "
+                             "updates (about a minute of compiling each)")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch.set_num_threads (default 1)")
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error(f"--repeats={args.repeats} is invalid: expected >= 1")
+    if args.threads < 1:
+        parser.error(f"--threads={args.threads} is invalid: expected >= 1")
+    if not args.sizes or min(args.sizes) < 1:
+        parser.error(f"--sizes={args.sizes} is invalid: expected positive integers")
+    return args
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    torch.set_num_threads(args.threads)
+    import tensordict
+    import torchrl
+
+    print(f"# shiprl.bench: torch {torch.__version__}, torchrl {torchrl.__version__}, "
+          f"tensordict {tensordict.__version__}, python {platform.python_version()}, "
+          f"{platform.machine()} {platform.processor() or ''}".rstrip())
+    print(f"# torch threads: {torch.get_num_threads()} (--threads), sizes {args.sizes}, "
+          f"repeats {args.repeats}")
+    print()
+    for name in args.section or list(SECTIONS):
+        SECTIONS[name](args)
+
