@@ -72,7 +72,8 @@ exploration:                 # the noise of algo.noise, on the normalised action
   dt: 1.0                    # time step of the discrete OU process (1 = the DDPG paper's form)
   eps_init: 1.0              # initial multiplier of the noise
   eps_end: 0.1               # final multiplier, reached after annealing_frames (= eps_init: no annealing)
-  annealing_frames: 100000   # frames over which the multiplier goes from eps_init to eps_end
+  annealing_frames: 1600000  # frames (ships x steps) over which the multiplier goes from eps_init to eps_end;
+                             # 100000 steps of the 16 ships: the schedule the results were measured with (README, Training)
   gaussian_std: 0.1          # std of the Gaussian noise (algo.noise=gaussian; the TD3 paper's 0.1)
 
 eval:                        # greedy (noise-free) evaluation; init=fixed uses the fixed start for both sets

@@ -92,7 +92,7 @@ class ExplorationConfig:
     dt: float = 1.0
     eps_init: float = 1.0
     eps_end: float = 0.1
-    annealing_frames: int = 100_000
+    annealing_frames: int = 1_600_000
     gaussian_std: float = 0.1
 
 

@@ -529,3 +529,20 @@ def test_a_resume_with_only_a_damaged_checkpoint_refuses_in_one_line(tmp_path):
     assert last.startswith("shiprl.resume: no checkpoint to resume from")
     assert f"checkpoint-000000000512: damaged, missing {missing}" in last
     assert snapshot(run_dir) == before
+
+
+@pytest.mark.parametrize("noise", ["ou", "gaussian"])
+def test_the_noise_anneals_over_annealing_frames_of_collected_frames(tmp_path, noise):
+    """``exploration.annealing_frames`` counts frames (ships x steps), as TorchRL's training
+    scripts count them: with 4 ships and 128 frames a batch the multiplier falls by
+    0.9 * 128 / 512 a batch (the collector's ``frames_per_batch`` attribute is 32 here, the
+    steps per ship, which once made the noise anneal num_ships times too slowly)."""
+    run_dir = train(tmp_path, "run", "algo=ddpg", f"algo.noise={noise}",
+                    "exploration.eps_init=1.0", "exploration.eps_end=0.1",
+                    "exploration.annealing_frames=512", "trainer.log_every_frames=128")
+    (log,) = run_dir.glob("logs/*/scalars/exploration_eps.csv")
+    with log.open() as f:
+        logged = {int(float(frames)): float(eps) for frames, eps in csv.reader(f)}
+    assert sorted(logged) == [128, 256, 384, 512]
+    for frames, eps in logged.items():
+        assert eps == pytest.approx(max(0.1, 1.0 - 0.9 * frames / 512), abs=1e-5), frames

@@ -5,3 +5,5 @@
 # TD3 and SAC pass 5 of 5 with 16 and keep it (TD3 and SAC lost a seed with 8).
 env:
   num_ships: 8               # ships simulated at once from the one start (frames_per_batch stays 1024)
+exploration:
+  annealing_frames: 800000   # 100000 steps of the 8 ships, the schedule its results were measured with (README, Training)

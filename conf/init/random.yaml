@@ -3,3 +3,5 @@
 env:
   init: random               # uniform x, y in [0, 1000], theta in [-pi, pi), |theta_dot| <= pi/12
   num_ships: 32              # chosen on validation (README, "Choosing the defaults"): 4 of 4 seeds reached 97% in fewer frames and updates than with 16
+exploration:
+  annealing_frames: 3200000  # 100000 steps of the 32 ships, the schedule the results were measured with (README, Training)

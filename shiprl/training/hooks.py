@@ -279,17 +279,28 @@ class ActionCheck(StatelessHook):
 
 class ExplorationAnnealer(StatelessHook):
     """Advances an exploration module's noise schedule (TorchRL's OU or additive Gaussian
-    module, ``step(frames)``) by the frames of each batch and logs its noise multiplier."""
+    module, ``step(frames)``) by the frames of each collected batch and logs its noise
+    multiplier.
+
+    The frames are the batch's ``numel()`` (ships x steps), as TorchRL's own training scripts
+    count them. The collector's ``frames_per_batch`` attribute is not: TorchRL stores the
+    steps per environment there (``frames_per_batch // num_ships``)."""
 
     def __init__(self, module):
         self.module = module
+        self.frames = 0
 
     def register(self, trainer: Trainer, name: str = "exploration_annealer") -> None:
         self.trainer = trainer
+        trainer.register_op("batch_process", self.count)
         trainer.register_op("post_steps", self)
 
+    def count(self, batch: TensorDictBase) -> TensorDictBase:
+        self.frames = batch.numel()
+        return batch
+
     def __call__(self) -> None:
-        self.module.step(self.trainer.collector.frames_per_batch)
+        self.module.step(self.frames)
         scale = getattr(self.module, "eps", None)  # OU: eps; additive Gaussian: sigma
         self.trainer._log(exploration_eps=float(scale if scale is not None
                                                 else self.module.sigma))
