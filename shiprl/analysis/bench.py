@@ -134,7 +134,8 @@ def step_runner(n: int, steps: int) -> Callable[[], int]:
     return run
 
 
-def bare_runner(n: int, steps: int) -> Callable[[], int]:
+def bare_runner(n: int, steps: int, transition_fn=transition) -> Callable[[], int]:
+    """``transition_fn`` (the eager ``transition`` by default) on the state tensor alone."""
     params = ShipParams()
     generator = torch.Generator().manual_seed(0)
     state = _env(n).reset()["observation"]
@@ -142,7 +143,8 @@ def bare_runner(n: int, steps: int) -> Callable[[], int]:
     def run() -> int:
         nonlocal state
         for _ in range(steps):
-            state = transition(state, _random_actions(n, params, generator), params).next_state
+            state = transition_fn(state, _random_actions(n, params, generator),
+                                  params).next_state
         return n * steps
 
     return run
@@ -174,22 +176,6 @@ def collector_runner(n: int, steps: int, batches: int) -> tuple[Callable[[], int
         return next(iterator).numel()
 
     return run, collector
-
-
-def compiled_bare_runner(n: int, steps: int, transition_fn) -> Callable[[], int]:
-    """``bare`` with a compiled transition (:func:`shiprl.training.compile.compiled_transition`)."""
-    params = ShipParams()
-    generator = torch.Generator().manual_seed(0)
-    state = _env(n).reset()["observation"]
-
-    def run() -> int:
-        nonlocal state
-        for _ in range(steps):
-            state = transition_fn(state, _random_actions(n, params, generator),
-                                  params).next_state
-        return n * steps
-
-    return run
 
 
 def compiled_step_runner(n: int, steps: int, transition_fn=None) -> Callable[[], int]:
@@ -247,7 +233,7 @@ def env_section(args: argparse.Namespace) -> None:
             runners["compiled _step"] = compiled_step_runner(n, steps)
         runners["bare"] = bare_runner(n, steps)
         if n >= MIN_COMPILED:
-            runners["compiled bare"] = compiled_bare_runner(n, steps, compiled)
+            runners["compiled bare"] = bare_runner(n, steps, compiled)
         try:
             rate = median_rates(runners, args.repeats)
         finally:
