@@ -4,6 +4,7 @@ compiled transition. No timing is asserted."""
 from __future__ import annotations
 
 import sys
+import tempfile
 
 import pytest
 import torch
@@ -38,10 +39,15 @@ def test_sb3_runner_is_none_without_stable_baselines3(monkeypatch):
 
 
 @pytest.mark.parametrize("kind", ["ddpg", "td3", "sac"])
-def test_sb3_runner_trains_on_a_filled_buffer(kind):
+def test_sb3_runner_trains_on_a_filled_buffer_and_leaves_no_log_folder(kind, tmp_path,
+                                                                       monkeypatch):
     pytest.importorskip("stable_baselines3")
+    monkeypatch.setenv("TMPDIR", str(tmp_path))  # where SB3's default logger writes
+    monkeypatch.setattr(tempfile, "tempdir", None)  # re-read TMPDIR
     run = bench.sb3_update_runner(kind, 2, batch=32, size=512)
     assert run() == 2
+    assert tempfile.gettempdir() == str(tmp_path)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_transition_replaced_restores_the_environment_modules():

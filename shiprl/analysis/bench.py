@@ -388,7 +388,7 @@ def sb3_update_runner(kind: str, updates: int, batch: int = BATCH,
     try:
         import gymnasium as gym
         import stable_baselines3 as sb3
-        from stable_baselines3.common.logger import configure
+        from stable_baselines3.common.logger import Logger
     except ImportError:
         return None
     params = ShipParams()
@@ -405,7 +405,9 @@ def sb3_update_runner(kind: str, updates: int, batch: int = BATCH,
     model = cls("MlpPolicy", Spaces(), buffer_size=size, learning_starts=0, batch_size=batch,
                 policy_kwargs={"net_arch": {"pi": [200, 200], "qf": [400, 300]}},
                 device="cpu", seed=0, verbose=0)
-    model.set_logger(configure(None, []))
+    # a logger with no outputs: SB3's configure() would leave an empty SB3-<time> folder in
+    # the temp directory on every call
+    model.set_logger(Logger(folder=None, output_formats=[]))
     rb = model.replay_buffer
     n = data.numel()
     rb.observations[:n, 0] = data["observation"].numpy()
