@@ -1,0 +1,219 @@
+"""How many start states can be steered through the gate at all:
+``python -m shiprl.reachability [POLICY ...]``.
+
+A learner's success on the random starts reads differently once it is known how many of
+those starts any controller can save: a ship that starts a few metres from a wall, heading
+out, leaves the field whatever it is told (its turning rate lags the command with the time
+constant T). This module estimates that set for the paper's task (one gate, no current) with
+a family of simple controllers: turn hard to one side (``-max_rate`` or ``+max_rate``) for
+``k`` steps, then steer with the pursuit baseline. ``k = 0`` is the pursuit itself. A start
+is *reachable* when some member of the family passes the gate from it within the time limit.
+
+The reachable fraction is a lower bound of what the best controller attains (each member is a
+controller that passes from those starts), and the starts outside it are what the family
+cannot save, not a proof that nothing can. On the 1000 test starts the pursuit passes from
+97.5% and the family from 98.1%; every start outside it lies within about 20 m of a wall,
+heading out (README, "How close to the attainable").
+
+Given policies (``policy.pt`` files or run folders) are rolled from the same starts, and the
+table says where each one loses starts the family saves.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from shiprl.envs.dynamics import ShipParams, transition
+from shiprl.envs.ship_env import sample_starts
+from shiprl.evaluation.baselines import PursuitController
+from shiprl.evaluation.rollout import PASSED, rollout
+
+#: the default family: hard turns of 5, 10, ..., 200 steps (up to 40 s) to either side
+MAX_TURN_STEPS = 200
+TURN_STEP = 5
+#: the test starts of every run's summary.json (conf/config.yaml, eval.test_*)
+TEST_SEED, TEST_STARTS = 12345, 1000
+
+
+@dataclass
+class Reachability:
+    """Per start (index-aligned with ``starts``): whether the pursuit passes, whether some
+    member of the family does, and a hard turn that saves it where the pursuit does not."""
+
+    starts: torch.Tensor  # [M, 4]
+    pursuit: np.ndarray  # [M] bool: the pursuit baseline passes
+    reachable: np.ndarray  # [M] bool: some member of the family passes
+    turn: np.ndarray  # [M] int: a saving hard turn, -1 (left) or +1 (right); else 0
+    turn_steps: np.ndarray  # [M] int: how many steps it turns hard (0 where turn is 0)
+
+
+def family(max_turn_steps: int = MAX_TURN_STEPS, turn_step: int = TURN_STEP
+           ) -> list[tuple[int, int]]:
+    """The members as ``(direction, steps)``: the pursuit ``(0, 0)`` first, then every hard
+    turn of ``turn_step, 2 turn_step, ..., max_turn_steps`` steps to the left (-1), then to
+    the right (+1)."""
+    for name, value in (("max_turn_steps", max_turn_steps), ("turn_step", turn_step)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name}={value!r} is invalid: expected an integer >= 1")
+    if turn_step > max_turn_steps:
+        raise ValueError(f"turn_step={turn_step} is invalid: expected at most "
+                         f"max_turn_steps={max_turn_steps}")
+    steps = range(turn_step, max_turn_steps + 1, turn_step)
+    return [(0, 0)] + [(d, k) for d in (-1, 1) for k in steps]
+
+
+@torch.no_grad()
+def _passes(starts: torch.Tensor, members: list[tuple[int, int]], params: ShipParams
+            ) -> torch.Tensor:
+    """``[len(members), M]``: whether each member passes the gate from each start. A start's
+    remaining members stop sailing once one of them has passed, so a False there means
+    "not needed" as well as "fails"; only the rows still sailing are simulated."""
+    m, v = starts.shape[0], len(members)
+    row = torch.arange(v * m)  # member-major: row i * m + j is member i from start j
+    state = starts.repeat(v, 1)
+    hard = torch.tensor([d * params.max_rate for d, _ in members]).repeat_interleave(m)
+    turning = torch.tensor([k for _, k in members]).repeat_interleave(m)
+    pursuit = PursuitController(params)
+    passed = torch.zeros(v * m, dtype=torch.bool)
+    for step in range(params.max_steps):
+        action = torch.where(step < turning, hard, pursuit(state).squeeze(-1))
+        result = transition(state, action.unsqueeze(-1), params, check_action=False)
+        passed[row[result.gate_passed]] = True
+        saved = passed.reshape(v, m).any(0)
+        keep = ~(result.gate_passed | result.out_of_bounds) & ~saved[row % m]
+        if not bool(keep.any()):
+            break
+        row, state = row[keep], result.next_state[keep]
+        turning, hard = turning[keep], hard[keep]
+    return passed.reshape(v, m)
+
+
+def reachability(starts: torch.Tensor, params: ShipParams | None = None,
+                 max_turn_steps: int = MAX_TURN_STEPS, turn_step: int = TURN_STEP
+                 ) -> Reachability:
+    """Roll the pursuit from every start, then every hard turn of the family from the starts
+    the pursuit loses (one batch of members x starts ships), each until it passes, leaves
+    the field or reaches ``params.max_steps``."""
+    params = params or ShipParams()
+    if params.has_current or params.has_course:
+        raise ValueError("reachability covers the paper's task (one gate, no current): got "
+                         f"current up to {params.current.max_speed} m/s, course "
+                         f"{params.course.name}")
+    members = family(max_turn_steps, turn_step)
+    starts = torch.as_tensor(starts, dtype=torch.float32).reshape(-1, 4)
+    pursuit = _passes(starts, members[:1], params)[0]
+    lost = (~pursuit).nonzero().flatten()
+    turns = _passes(starts[lost], members[1:], params)  # [members - 1, lost]
+    saved = turns.any(0)
+    first = turns.int().argmax(0)  # the first member that passed, where one did
+    turn = torch.zeros(len(starts), dtype=torch.int64)
+    steps = torch.zeros(len(starts), dtype=torch.int64)
+    turn[lost[saved]] = torch.tensor([d for d, _ in members[1:]])[first[saved]]
+    steps[lost[saved]] = torch.tensor([k for _, k in members[1:]])[first[saved]]
+    reachable = pursuit.clone()
+    reachable[lost] = saved
+    return Reachability(starts, pursuit.numpy(), reachable.numpy(), turn.numpy(), steps.numpy())
+
+
+def policy_path(spec: str | Path) -> Path:
+    """A run folder's ``policy.pt``, or the given file."""
+    path = Path(spec)
+    return path / "policy.pt" if path.is_dir() else path
+
+
+def compare(name: str, passed: np.ndarray, reach: Reachability) -> dict:
+    """One controller's row: its success and where it differs from the pursuit and the
+    reachable set."""
+    return {
+        "controller": name,
+        "success": float(passed.mean()),
+        "passes where the pursuit fails": int((passed & ~reach.pursuit).sum()),
+        "fails where the pursuit passes": int((~passed & reach.pursuit).sum()),
+        "fails on reachable starts": int((~passed & reach.reachable).sum()),
+        "passes outside the reachable set": int((passed & ~reach.reachable).sum()),
+    }
+
+
+def build_table(num_starts: int = TEST_STARTS, start_seed: int = TEST_SEED,
+                policies: tuple[str, ...] = (), max_turn_steps: int = MAX_TURN_STEPS,
+                turn_step: int = TURN_STEP) -> str:
+    """The Markdown table of the pursuit, the family and each policy on ``num_starts``
+    random starts drawn with ``start_seed`` (the paper's task)."""
+    from shiprl.evaluation.evaluate import load_policy
+
+    if isinstance(num_starts, bool) or not isinstance(num_starts, int) or num_starts < 1:
+        raise ValueError(f"num_starts={num_starts!r} is invalid: expected an integer >= 1")
+    params = ShipParams()
+    family(max_turn_steps, turn_step)  # refuse a bad family before any work
+    loaded = [(str(spec), load_policy(policy_path(spec), params)) for spec in policies]
+    starts = sample_starts(num_starts, "random", params,
+                           torch.Generator().manual_seed(start_seed))
+    reach = reachability(starts, params, max_turn_steps, turn_step)
+    rows = [compare("pursuit baseline", reach.pursuit, reach),
+            compare(f"reachable: a hard turn of 0-{max_turn_steps} steps, then the pursuit",
+                    reach.reachable, reach)]
+    for name, module in loaded:
+        episodes = rollout(module, starts, params)
+        rows.append(compare(name, episodes.outcome == PASSED, reach))
+    columns = list(rows[0])
+    lines = [
+        f"## Reachability: {num_starts} random starts (seed {start_seed}), the paper's task",
+        "",
+        "| " + " | ".join(columns) + " |",
+        "|" + "|".join("---" if c == "controller" else "---:" for c in columns) + "|",
+    ]
+    for row in rows:
+        cells = [f"{row[c]:.3f}" if c == "success" else str(row[c]) for c in columns]
+        lines.append("| " + " | ".join(cells) + " |")
+    outside = ~reach.reachable
+    lines += [
+        "",
+        f"{int(outside.sum())} starts no member of the family saves; their distance to the "
+        f"nearest wall: at most {_wall_distance(starts[outside]):.1f} m. The pursuit's losses "
+        f"that a hard turn saves: {int((reach.reachable & ~reach.pursuit).sum())}.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _wall_distance(starts: torch.Tensor, field_size: float = ShipParams().field_size
+                   ) -> float:
+    if starts.numel() == 0:
+        return 0.0
+    xy = starts[:, :2]
+    return float(torch.minimum(xy, field_size - xy).min(-1).values.max())
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m shiprl.reachability", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("policies", nargs="*", metavar="POLICY",
+                        help="policy.pt files or run folders (the paper's task) to compare")
+    parser.add_argument("--num-starts", type=int, default=TEST_STARTS,
+                        help=f"random starts (default {TEST_STARTS}, the test starts' count)")
+    parser.add_argument("--start-seed", type=int, default=TEST_SEED,
+                        help=f"seed of the starts (default {TEST_SEED}, the test seed)")
+    parser.add_argument("--max-turn-steps", type=int, default=MAX_TURN_STEPS,
+                        help=f"longest hard turn, in steps (default {MAX_TURN_STEPS})")
+    parser.add_argument("--turn-step", type=int, default=TURN_STEP,
+                        help=f"spacing of the turn lengths, in steps (default {TURN_STEP})")
+    parser.add_argument("--output", type=Path, default=None,
+                        help="also write the table to this Markdown file")
+    args = parser.parse_args(argv)
+    try:
+        text = build_table(args.num_starts, args.start_seed, tuple(args.policies),
+                           args.max_turn_steps, args.turn_step)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(text, end="")
+    if args.output is not None:
+        args.output.write_text(text)
+        print(f"written to {args.output}")
+    return 0
+

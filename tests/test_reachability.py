@@ -1,0 +1,109 @@
+"""The reachable set: starts that some hard turn, then the pursuit, steers through the gate."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from commands import run_module
+
+from shiprl.analysis.reachability import family, reachability
+from shiprl.envs.dynamics import ShipParams
+from shiprl.envs.gym_env import ShipSteeringGymEnv
+from shiprl.evaluation.baselines import PursuitController
+from shiprl.training.export import export_policy
+
+PARAMS = ShipParams()
+# One of the 1000 test starts (seed 12345, index 200): 9 m from the north wall, heading
+# north-west and already turning left. The gate lies to the south-east, so the pursuit
+# turns right, through north, and leaves the field; turning left first saves it.
+NEAR_THE_NORTH_WALL = [252.7002716064453, 990.820556640625, -0.8527603149414062,
+                       -0.2407439798116684]
+
+
+def _episode(start, turn: float, turn_steps: int) -> str:
+    """Sail one ship in the gymnasium environment: ``turn`` (rad/s) for ``turn_steps``
+    steps, then the pursuit; how the episode ended."""
+    env = ShipSteeringGymEnv(init="random")
+    obs, _ = env.reset(seed=0, options={"state": start})
+    pursuit = PursuitController(PARAMS)
+    for step in range(PARAMS.max_steps):
+        if step < turn_steps:
+            action = np.array([turn], dtype=np.float32)
+        else:
+            action = pursuit(torch.as_tensor(obs).unsqueeze(0))[0].numpy()
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            return "passed" if info["success"] else "out" if info["out_of_bounds"] else "late"
+    return "late"
+
+
+def test_the_family_is_the_pursuit_then_hard_turns_to_either_side():
+    assert family(10, 5) == [(0, 0), (-1, 5), (-1, 10), (1, 5), (1, 10)]
+    for bad, name in (((0, 5), "max_turn_steps=0"), ((10, 0), "turn_step=0"),
+                      ((5, 10), "turn_step=10"), ((5.5, 5), "max_turn_steps=5.5")):
+        with pytest.raises(ValueError, match=name):
+            family(*bad)
+
+
+def test_a_ship_heading_out_at_the_wall_is_lost_and_one_before_the_gate_passes():
+    # 2 m from the west wall heading west (theta = -pi/2) at 0.6 m a step: out at the 4th
+    # step, while a turn from rest changes the heading by under 0.01 rad in that time.
+    # 10 m south of the gate's centre heading north: through it at the 4th step whatever
+    # the rate does.
+    starts = torch.tensor([[2.0, 500.0, -math.pi / 2, 0.0], [900.0, 890.0, 0.0, 0.0]])
+    result = reachability(starts, PARAMS, max_turn_steps=20, turn_step=5)
+    assert result.reachable.tolist() == [False, True]
+    assert result.pursuit.tolist() == [False, True]
+    assert result.turn.tolist() == [0, 0]
+
+
+def test_a_start_the_pursuit_loses_is_saved_by_turning_left_first():
+    result = reachability(torch.tensor([NEAR_THE_NORTH_WALL]), PARAMS)
+    assert not result.pursuit[0] and result.reachable[0]
+    turn, steps = int(result.turn[0]), int(result.turn_steps[0])
+    assert turn == -1 and steps > 0  # left, as the geometry says
+    # replayed through the gymnasium environment, one ship, step by step
+    assert _episode(NEAR_THE_NORTH_WALL, 0.0, 0) == "out"
+    assert _episode(NEAR_THE_NORTH_WALL, -PARAMS.max_rate, steps) == "passed"
+
+
+def test_the_pursuit_row_is_the_pursuit_baseline_rolled_in_the_environment():
+    from shiprl.envs.ship_env import sample_starts
+    from shiprl.evaluation.rollout import PASSED, rollout
+
+    starts = sample_starts(60, "random", PARAMS, torch.Generator().manual_seed(7))
+    result = reachability(starts, PARAMS, max_turn_steps=40, turn_step=20)
+    episodes = rollout(PursuitController(PARAMS), starts, PARAMS)
+    assert result.pursuit.tolist() == (episodes.outcome == PASSED).tolist()
+    assert (result.reachable | ~result.pursuit).all()  # whatever the pursuit passes is reachable
+
+
+def test_a_run_in_another_task_is_refused():
+    with pytest.raises(ValueError, match="paper's task"):
+        reachability(torch.zeros(1, 4), ShipParams(current={"max_speed": 1.0}))
+
+
+def test_the_command_compares_a_policy_with_the_pursuit_and_refuses_bad_input(tmp_path):
+    policy = tmp_path / "pursuit.pt"
+    torch.jit.script(PursuitController(PARAMS)).save(str(policy))
+    out = run_module("shiprl.reachability", "--num-starts", "40", "--max-turn-steps", "20",
+                     str(policy), "--output", str(tmp_path / "r.md"), cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    rows = {line.split(" | ")[0].strip("| "): line.split(" | ")[1:]
+            for line in out.stdout.splitlines() if line.startswith("| ")}
+    # the same controller rolled by the TorchRL environment: the pursuit's row, to the start
+    assert rows[str(policy)][:3] == rows["pursuit baseline"][:3]
+    assert rows[str(policy)][1:3] == ["0", "0"]
+    assert (tmp_path / "r.md").read_text().splitlines()[0].startswith("## Reachability")
+
+    bad = run_module("shiprl.reachability", "--num-starts", "0", cwd=tmp_path)
+    assert bad.returncode == 2 and "num_starts=0 is invalid" in bad.stderr
+    current = tmp_path / "current.pt"
+    export_policy(torch.nn.Linear(6, 1), PARAMS.max_rate, current,
+                  ("x", "y", "theta", "theta_dot", "ground_u", "ground_v"))
+    refused = run_module("shiprl.reachability", str(current), cwd=tmp_path)
+    assert refused.returncode == 2 and "the policy observes" in refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1
