@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 import torch
-from commands import run_module
 
 from shiprl.analysis.reachability import family, reachability
 from shiprl.envs.dynamics import ShipParams
 from shiprl.envs.gym_env import ShipSteeringGymEnv
 from shiprl.evaluation.baselines import PursuitController
 from shiprl.training.export import export_policy
+from tests.commands import run_module
 
 PARAMS = ShipParams()
 # One of the 1000 test starts (seed 12345, index 200): 9 m from the north wall, heading
