@@ -58,6 +58,8 @@ def test_a_ship_heading_out_at_the_wall_is_lost_and_one_before_the_gate_passes()
     assert result.reachable.tolist() == [False, True]
     assert result.pursuit.tolist() == [False, True]
     assert result.turn.tolist() == [0, 0]
+    alone = reachability(starts[1:], PARAMS)  # the pursuit passes them all: no turn is sailed
+    assert alone.reachable.tolist() == [True] and alone.turn_steps.tolist() == [0]
 
 
 def test_a_start_the_pursuit_loses_is_saved_by_turning_left_first():
