@@ -73,7 +73,9 @@ exploration:                 # the noise of algo.noise, on the normalised action
   eps_init: 1.0              # initial multiplier of the noise
   eps_end: 0.1               # final multiplier, reached after annealing_frames (= eps_init: no annealing)
   annealing_frames: 1600000  # frames (ships x steps) over which the multiplier goes from eps_init to eps_end;
-                             # 100000 steps of the 16 ships: the schedule the results were measured with (README, Training)
+                             # 100000 steps of the 16 ships: the schedule the results were measured with (README, Training);
+                             # the noise stays near eps_init within a run: annealed over 100000 frames it was no better for
+                             # DDPG and TD3 and much worse for DDPG under the current (README, "The exploration schedule")
   gaussian_std: 0.1          # std of the Gaussian noise (algo.noise=gaussian; the TD3 paper's 0.1)
 
 eval:                        # greedy (noise-free) evaluation; init=fixed uses the fixed start for both sets
