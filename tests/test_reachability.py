@@ -109,3 +109,9 @@ def test_the_command_compares_a_policy_with_the_pursuit_and_refuses_bad_input(tm
     refused = run_module("shiprl.reachability", str(current), cwd=tmp_path)
     assert refused.returncode == 2 and "the policy observes" in refused.stderr
     assert len(refused.stderr.strip().splitlines()) == 1
+    run = tmp_path / "current_run"  # a run folder of the current's task: refused by name
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "config.yaml").write_text("env:\n  current:\n    max_speed: 1.0\n")
+    current.rename(run / "policy.pt")
+    other = run_module("shiprl.reachability", str(run), cwd=tmp_path)
+    assert other.returncode == 2 and "paper's task" in other.stderr and str(run) in other.stderr

@@ -15,7 +15,8 @@ cannot save, not a proof that nothing can. On the 1000 test starts the pursuit p
 97.5% and the family from 98.1%; every start outside it lies within about 20 m of a wall,
 heading out (README, "How close to the attainable").
 
-Given policies (``policy.pt`` files or run folders) are rolled from the same starts, and the
+Given controllers (run folders, ``policy.pt`` files or baselines, as ``shiprl.evaluate``'s
+``policy=``) are rolled from the same starts, and the
 table says where each one loses starts the family saves.
 """
 
@@ -29,16 +30,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from shiprl.analysis.report import DEFAULT_NUM_STARTS, DEFAULT_START_SEED
 from shiprl.envs.dynamics import ShipParams, transition
-from shiprl.envs.ship_env import sample_starts
 from shiprl.evaluation.baselines import PursuitController
+from shiprl.evaluation.evaluate import check_count, load_controller, make_starts
 from shiprl.evaluation.rollout import PASSED, rollout
 
 #: the default family: hard turns of 5, 10, ..., 200 steps (up to 40 s) to either side
 MAX_TURN_STEPS = 200
 TURN_STEP = 5
-#: the test starts of every run's summary.json (conf/config.yaml, eval.test_*)
-TEST_SEED, TEST_STARTS = 12345, 1000
 
 
 @dataclass
@@ -58,9 +58,8 @@ def family(max_turn_steps: int = MAX_TURN_STEPS, turn_step: int = TURN_STEP
     """The members as ``(direction, steps)``: the pursuit ``(0, 0)`` first, then every hard
     turn of ``turn_step, 2 turn_step, ..., max_turn_steps`` steps to the left (-1), then to
     the right (+1)."""
-    for name, value in (("max_turn_steps", max_turn_steps), ("turn_step", turn_step)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{name}={value!r} is invalid: expected an integer >= 1")
+    check_count("max_turn_steps", max_turn_steps)
+    check_count("turn_step", turn_step)
     if turn_step > max_turn_steps:
         raise ValueError(f"turn_step={turn_step} is invalid: expected at most "
                          f"max_turn_steps={max_turn_steps}")
@@ -101,10 +100,7 @@ def reachability(starts: torch.Tensor, params: ShipParams | None = None,
     the pursuit loses (one batch of members x starts ships), each until it passes, leaves
     the field or reaches ``params.max_steps``."""
     params = params or ShipParams()
-    if params.has_current or params.has_course:
-        raise ValueError("reachability covers the paper's task (one gate, no current): got "
-                         f"current up to {params.current.max_speed} m/s, course "
-                         f"{params.course.name}")
+    _check_paper_task(params, "the task")
     members = family(max_turn_steps, turn_step)
     starts = torch.as_tensor(starts, dtype=torch.float32).reshape(-1, 4)
     pursuit = _passes(starts, members[:1], params)[0]
@@ -121,10 +117,11 @@ def reachability(starts: torch.Tensor, params: ShipParams | None = None,
     return Reachability(starts, pursuit.numpy(), reachable.numpy(), turn.numpy(), steps.numpy())
 
 
-def policy_path(spec: str | Path) -> Path:
-    """A run folder's ``policy.pt``, or the given file."""
-    path = Path(spec)
-    return path / "policy.pt" if path.is_dir() else path
+def _check_paper_task(params: ShipParams, what: str) -> None:
+    if params.has_current or params.has_course:
+        raise ValueError(f"reachability covers the paper's task (one gate, no current): "
+                         f"{what} has a current up to {params.current.max_speed} m/s and "
+                         f"course {params.course.name}")
 
 
 def compare(name: str, passed: np.ndarray, reach: Reachability) -> dict:
@@ -140,20 +137,20 @@ def compare(name: str, passed: np.ndarray, reach: Reachability) -> dict:
     }
 
 
-def build_table(num_starts: int = TEST_STARTS, start_seed: int = TEST_SEED,
+def build_table(num_starts: int = DEFAULT_NUM_STARTS, start_seed: int = DEFAULT_START_SEED,
                 policies: tuple[str, ...] = (), max_turn_steps: int = MAX_TURN_STEPS,
                 turn_step: int = TURN_STEP) -> str:
-    """The Markdown table of the pursuit, the family and each policy on ``num_starts``
-    random starts drawn with ``start_seed`` (the paper's task)."""
-    from shiprl.evaluation.evaluate import load_policy
-
-    if isinstance(num_starts, bool) or not isinstance(num_starts, int) or num_starts < 1:
-        raise ValueError(f"num_starts={num_starts!r} is invalid: expected an integer >= 1")
+    """The Markdown table of the pursuit, the family and each controller of ``policies``
+    (run folders, ``policy.pt`` files or baselines, as ``shiprl.evaluate``'s ``policy=``)
+    on ``num_starts`` random starts drawn with ``start_seed`` (the paper's task)."""
     params = ShipParams()
+    starts = make_starts("random", num_starts, start_seed, params)
     family(max_turn_steps, turn_step)  # refuse a bad family before any work
-    loaded = [(str(spec), load_policy(policy_path(spec), params)) for spec in policies]
-    starts = sample_starts(num_starts, "random", params,
-                           torch.Generator().manual_seed(start_seed))
+    loaded = []
+    for spec in policies:
+        controller = load_controller(str(spec))
+        _check_paper_task(controller.params, str(spec))
+        loaded.append((str(spec), controller.module))
     reach = reachability(starts, params, max_turn_steps, turn_step)
     rows = [compare("pursuit baseline", reach.pursuit, reach),
             compare(f"reachable: a hard turn of 0-{max_turn_steps} steps, then the pursuit",
@@ -172,32 +169,34 @@ def build_table(num_starts: int = TEST_STARTS, start_seed: int = TEST_SEED,
         cells = [f"{row[c]:.3f}" if c == "success" else str(row[c]) for c in columns]
         lines.append("| " + " | ".join(cells) + " |")
     outside = ~reach.reachable
+    farthest = _wall_distance(starts[outside], params)
     lines += [
         "",
         f"{int(outside.sum())} starts no member of the family saves; their distance to the "
-        f"nearest wall: at most {_wall_distance(starts[outside]):.1f} m. The pursuit's losses "
+        f"nearest wall: at most {farthest:.1f} m. The pursuit's losses "
         f"that a hard turn saves: {int((reach.reachable & ~reach.pursuit).sum())}.",
     ]
     return "\n".join(lines) + "\n"
 
 
-def _wall_distance(starts: torch.Tensor, field_size: float = ShipParams().field_size
-                   ) -> float:
+def _wall_distance(starts: torch.Tensor, params: ShipParams) -> float:
+    """The largest distance of ``starts`` to their nearest wall, m (0 for no start)."""
     if starts.numel() == 0:
         return 0.0
     xy = starts[:, :2]
-    return float(torch.minimum(xy, field_size - xy).min(-1).values.max())
+    return float(torch.minimum(xy, params.field_size - xy).min(-1).values.max())
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m shiprl.reachability", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("policies", nargs="*", metavar="POLICY",
-                        help="policy.pt files or run folders (the paper's task) to compare")
-    parser.add_argument("--num-starts", type=int, default=TEST_STARTS,
-                        help=f"random starts (default {TEST_STARTS}, the test starts' count)")
-    parser.add_argument("--start-seed", type=int, default=TEST_SEED,
-                        help=f"seed of the starts (default {TEST_SEED}, the test seed)")
+                        help="run folders, policy.pt files or baseline:NAME (the paper's "
+                             "task) to compare, as shiprl.evaluate's policy=")
+    parser.add_argument("--num-starts", type=int, default=DEFAULT_NUM_STARTS,
+                        help=f"random starts (default {DEFAULT_NUM_STARTS}, the test starts)")
+    parser.add_argument("--start-seed", type=int, default=DEFAULT_START_SEED,
+                        help=f"seed of the starts (default {DEFAULT_START_SEED}, the test seed)")
     parser.add_argument("--max-turn-steps", type=int, default=MAX_TURN_STEPS,
                         help=f"longest hard turn, in steps (default {MAX_TURN_STEPS})")
     parser.add_argument("--turn-step", type=int, default=TURN_STEP,

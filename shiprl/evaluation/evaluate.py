@@ -185,7 +185,7 @@ def make_starts(
     if spec == "fixed":
         return sample_starts(1, "fixed", params, None)
     if spec == "random":
-        _check_count("num_starts", num_starts)
+        check_count("num_starts", num_starts)
         gen = torch.Generator().manual_seed(int(start_seed))
         starts = sample_starts(int(num_starts), "random", params, gen)
         if params.has_current:
@@ -199,7 +199,8 @@ def make_starts(
     return starts
 
 
-def _check_count(name: str, value, minimum: int = 1) -> None:
+def check_count(name: str, value, minimum: int = 1) -> None:
+    """Refuse ``value`` unless it is an integer of at least ``minimum``, naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         raise ValueError(f"{name}={value!r} is invalid: expected an integer >= {minimum}")
 
@@ -410,11 +411,11 @@ def evaluate_policy(
     first, then (for a learned policy with ``compare_baselines``) the baselines on the same
     starts.
     """
-    _check_count("num_starts", num_starts)
-    _check_count("start_seed", start_seed, minimum=0)
-    _check_count("seed", seed, minimum=0)
+    check_count("num_starts", num_starts)
+    check_count("start_seed", start_seed, minimum=0)
+    check_count("seed", seed, minimum=0)
     if max_steps is not None:
-        _check_count("max_steps", max_steps)
+        check_count("max_steps", max_steps)
     if not isinstance(compare_baselines, bool):
         raise ValueError(
             f"compare_baselines={compare_baselines!r} is invalid: expected true or false"
