@@ -22,6 +22,9 @@ env:
   num_ships: 16              # ships simulated in one batched environment
   num_envs: 1                # batched environments stepped in series (SerialEnv when > 1)
   compile: false             # torch.compile the env step's dynamics (pays off at large num_ships; README, Speed)
+  edge_starts:               # training only: a share of the random starts drawn near a wall, heading out (shiprl.envs.ship_env.sample_edge_starts)
+    fraction: 0.0            # chance that a random training start is such an edge start (0: the paper's uniform starts exactly)
+    width: 40.0              # m: how far from the wall edge starts lie
   params:                    # the paper's Table I, SI units
     time_constant: 5.0       # T, s: turning-rate time constant
     speed: 3.0               # V, m/s: constant forward speed

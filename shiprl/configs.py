@@ -47,6 +47,14 @@ class RewardConfig:
 
 
 @dataclass
+class EdgeStartsConfig:
+    """Training starts near the field's edge (``ShipSteeringEnv(edge_fraction, edge_width)``)."""
+
+    fraction: float = 0.0
+    width: float = 40.0
+
+
+@dataclass
 class CurrentConfig:
     """Mirror of :class:`shiprl.envs.dynamics.CurrentParams`."""
 
@@ -72,6 +80,7 @@ class EnvConfig:
     num_ships: int = 16
     num_envs: int = 1
     compile: bool = False
+    edge_starts: EdgeStartsConfig = field(default_factory=EdgeStartsConfig)
     params: ShipParamsConfig = field(default_factory=ShipParamsConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     current: CurrentConfig = field(default_factory=CurrentConfig)

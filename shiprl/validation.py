@@ -107,6 +107,14 @@ def validate_config(cfg: DictConfig) -> None:
     _check(cfg.seed >= 0, "seed", cfg.seed, "an integer >= 0")
     _check(cfg.env.num_ships >= 1, "env.num_ships", cfg.env.num_ships, "an integer >= 1")
     _check(cfg.env.num_envs >= 1, "env.num_envs", cfg.env.num_envs, "an integer >= 1")
+    edge = cfg.env.edge_starts
+    _check(0 <= edge.fraction <= 1, "env.edge_starts.fraction", edge.fraction,
+           "a number in [0, 1]")
+    _check(edge.fraction == 0 or cfg.env.init == "random", "env.edge_starts.fraction",
+           edge.fraction, f"0 with env.init={cfg.env.init} (edge starts replace random starts)")
+    half = cfg.env.params.field_size / 2
+    _check(0 < edge.width <= half, "env.edge_starts.width", edge.width,
+           f"a number in (0, env.params.field_size / 2 = {half}] m")
     ships = cfg.env.num_ships * cfg.env.num_envs
     fpb = cfg.collector.frames_per_batch
     _check(fpb >= ships and fpb % ships == 0, "collector.frames_per_batch", fpb,

@@ -14,7 +14,7 @@ from torchrl.envs.utils import check_env_specs
 from shiprl.envs.dynamics import ShipParams, gate_bearing_error
 from shiprl.envs.gym_env import ShipSteeringGymEnv
 from shiprl.envs.rewards import RewardParams
-from shiprl.envs.ship_env import FIXED_START, ShipSteeringEnv
+from shiprl.envs.ship_env import FIXED_START, ShipSteeringEnv, sample_edge_starts
 
 P = ShipParams()
 E_INV = math.exp(-1)
@@ -357,6 +357,53 @@ def test_random_starts_cover_the_documented_ranges():
     assert float(rate.abs().max()) <= P.max_rate and float(rate.abs().max()) > 0.99 * P.max_rate
 
 
+def _nearest_wall(x: torch.Tensor, y: torch.Tensor, size: float):
+    """Distance to the nearest wall and that wall's outward normal (east, north components)."""
+    distances = torch.stack((x, size - x, y, size - y), -1)
+    normals = torch.tensor([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+    depth, wall = distances.min(-1)
+    return depth, normals[wall]
+
+
+def test_edge_starts_lie_near_a_wall_heading_out_of_the_field():
+    starts = sample_edge_starts(20000, P, 40.0, torch.Generator().manual_seed(3))
+    x, y, theta, rate = starts.double().unbind(-1)
+    depth, normal = _nearest_wall(x, y, P.field_size)
+    assert float(depth.max()) <= 40.0 + 1e-3 and float(depth.min()) >= 0
+    # away from the corners (every other wall more than 40 m off) the nearest wall is the
+    # drawn one: depth uniform in [0, 40], heading within 90 degrees of its outward normal
+    distances = torch.stack((x, P.field_size - x, y, P.field_size - y), -1)
+    clear = distances.sort(-1).values[:, 1] > 40.0
+    assert float(clear.double().mean()) > 0.9
+    assert float(depth[clear].mean()) == pytest.approx(20.0, abs=0.5)
+    outward = torch.sin(theta) * normal[:, 0] + torch.cos(theta) * normal[:, 1]
+    assert float(outward[clear].min()) >= -1e-6
+    assert float(outward[clear].mean()) == pytest.approx(2 / math.pi, abs=0.02)  # E[cos U]
+    assert float(theta.min()) >= -math.pi and float(theta.max()) < math.pi
+    assert float(rate.abs().max()) <= P.max_rate and float(rate.abs().max()) > 0.99 * P.max_rate
+    counts = torch.bincount(distances[clear].argmin(-1), minlength=4).double() / int(clear.sum())
+    torch.testing.assert_close(counts, torch.full((4,), 0.25, dtype=torch.float64), atol=0.02,
+                               rtol=0)  # every wall about equally often
+
+
+def test_edge_fraction_replaces_that_share_of_the_random_starts():
+    plain = ShipSteeringEnv(num_ships=20000, init="random", seed=5).reset()["observation"]
+    none = ShipSteeringEnv(num_ships=20000, init="random", seed=5,
+                           edge_fraction=0.0).reset()["observation"]
+    assert torch.equal(none, plain)  # 0 draws nothing more: the paper's starts exactly
+    mixed = ShipSteeringEnv(num_ships=20000, init="random", seed=5,
+                            edge_fraction=0.3).reset()["observation"]
+    replaced = (mixed != plain).any(-1)
+    assert float(replaced.double().mean()) == pytest.approx(0.3, abs=0.015)  # 4.6 sigma
+    x, y = mixed[replaced, 0].double(), mixed[replaced, 1].double()
+    depth, _ = _nearest_wall(x, y, P.field_size)
+    assert float(depth.max()) <= 40.0 + 1e-3
+    every = ShipSteeringEnv(num_ships=500, init="random", seed=5, edge_fraction=1.0)
+    depth, _ = _nearest_wall(*every.reset()["observation"][:, :2].double().unbind(-1),
+                             P.field_size)
+    assert float(depth.max()) <= 40.0 + 1e-3
+
+
 def test_fixed_starts():
     env = ShipSteeringEnv(num_ships=3, init="fixed")
     s = env.reset()["observation"]
@@ -384,6 +431,10 @@ def test_reset_to_wraps_theta_and_refuses_bad_states():
         ({"num_ships": 2.0}, "num_ships", "2.0"),
         ({"init": "foo"}, "init", "foo"),
         ({"dtype": torch.float16}, "dtype", "float16"),
+        ({"init": "random", "edge_fraction": 1.5}, "edge_fraction", "1.5"),
+        ({"init": "fixed", "edge_fraction": 0.2}, "edge_fraction", "init='fixed'"),
+        ({"init": "random", "edge_width": 0.0}, "edge_width", "0.0"),
+        ({"init": "random", "edge_width": 600.0}, "edge_width", "600.0"),
     ],
 )
 def test_invalid_env_arguments_are_refused(kwargs, name, value):

@@ -160,6 +160,9 @@ BAD_VALUES = [
     ("env.course.name=custom env.course.gates=[[0,0,1200,0]]", "env.course.gates[0]="),
     ("env.course.name=custom env.course.gates=[[0,0,10,0],[0,0,10,0]]", "env.course.gates[1]="),
     ("task=random_course env.course.num_gates=0", "env.course.num_gates=0 is invalid"),
+    ("env.edge_starts.fraction=1.5", "env.edge_starts.fraction=1.5 is invalid"),
+    ("init=fixed env.edge_starts.fraction=0.2", "env.edge_starts.fraction=0.2 is invalid"),
+    ("env.edge_starts.width=0", "env.edge_starts.width=0.0 is invalid"),
     ("compile.cudagraphs=true", "compile.cudagraphs=true is invalid on device cpu"),
     ("compile.mode=fastest", "compile.mode='fastest' is invalid"),
 ]

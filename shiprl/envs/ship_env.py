@@ -25,6 +25,8 @@ of the target gate and the next one, and the tensordict carries ``course`` ``[N,
 Reset options: ``init="fixed"`` (the paper's start (50, 50, pi/2, 0)) or ``"random"``
 (uniform over the field, heading and turning rate); or pass ``"start_state"`` ``[N, 4]`` in
 the reset tensordict (see :meth:`ShipSteeringEnv.reset_to`) to start from given states.
+``edge_fraction`` replaces that share of the random starts with ones near the field's edge,
+heading out of it (:func:`sample_edge_starts`): a training distribution only.
 """
 
 from __future__ import annotations
@@ -72,6 +74,31 @@ def sample_starts(
     starts = low + u * span
     starts[:, 2] = starts[:, 2].clamp(max=math.pi - 1e-6)  # keep theta in [-pi, pi)
     return starts
+
+
+def sample_edge_starts(
+    n: int, params: ShipParams, width: float, generator: torch.Generator | None, device=None,
+    dtype=torch.float32,
+) -> torch.Tensor:
+    """Start states ``[n, 4]`` within ``width`` metres of a wall, heading out of the field.
+
+    The wall is one of the four with equal chance, the position uniform along it and in depth,
+    the heading uniform within 90 degrees of the wall's outward normal and the turning rate
+    uniform in its bound. These are the starts where the direction of the first turn decides
+    whether the ship stays in the field (README, "How close to the attainable"); uniform starts
+    seldom give them.
+    """
+    size = params.field_size
+    u = torch.rand(n, 5, generator=generator, device=device, dtype=dtype)
+    wall = (u[:, 0] * 4).long().clamp(max=3)  # 0: west (x = 0), 1: east, 2: south (y = 0), 3: north
+    along, depth = u[:, 1] * size, u[:, 2] * width
+    x = torch.where(wall == 0, depth, torch.where(wall == 1, size - depth, along))
+    y = torch.where(wall == 2, depth, torch.where(wall == 3, size - depth, along))
+    outward = torch.tensor([-math.pi / 2, math.pi / 2, math.pi, 0.0], dtype=dtype,
+                           device=device)[wall]  # headings from north towards east
+    theta = wrap_angle(outward + (u[:, 3] - 0.5) * math.pi)
+    rate = (2 * u[:, 4] - 1) * params.max_rate
+    return torch.stack((x, y, theta, rate), -1)
 
 
 def validated_starts(
@@ -133,6 +160,9 @@ class ShipSteeringEnv(EnvBase):
             per step). The trainer turns it off and checks each collected batch instead.
         compile: step the dynamics through ``torch.compile`` (one fused kernel loop instead
             of dozens of small ones; worth its compile time at large ``num_ships``).
+        edge_fraction, edge_width: with random starts, each drawn start is replaced with
+            chance ``edge_fraction`` by one of :func:`sample_edge_starts` (``edge_width``
+            metres deep). 0, the default, draws nothing more: the paper's starts exactly.
     """
 
     batch_locked = True
@@ -148,6 +178,8 @@ class ShipSteeringEnv(EnvBase):
         dtype: torch.dtype = torch.float32,
         check_actions: bool = True,
         compile: bool = False,
+        edge_fraction: float = 0.0,
+        edge_width: float = 40.0,
     ):
         if isinstance(num_ships, bool) or not isinstance(num_ships, int) or not (
             1 <= num_ships <= MAX_BATCH
@@ -163,6 +195,16 @@ class ShipSteeringEnv(EnvBase):
         self.params = params if params is not None else ShipParams()
         self.reward_params = reward if reward is not None else RewardParams()
         self.init = init
+        if not 0.0 <= edge_fraction <= 1.0:
+            raise ValueError(f"edge_fraction={edge_fraction!r} is invalid: expected a number "
+                             "in [0, 1]")
+        if edge_fraction > 0 and init != "random":
+            raise ValueError(f"edge_fraction={edge_fraction!r} needs init='random' (got "
+                             f"init={init!r})")
+        if not 0.0 < edge_width <= self.params.field_size / 2:
+            raise ValueError(f"edge_width={edge_width!r} is invalid: expected a number in "
+                             f"(0, {self.params.field_size / 2}] m")
+        self.edge_fraction, self.edge_width = float(edge_fraction), float(edge_width)
         self.dtype = dtype
         self.check_actions = check_actions
         if compile:
@@ -234,6 +276,10 @@ class ShipSteeringEnv(EnvBase):
                 starts, current = starts[:, :4], starts[:, 4:]
         else:
             starts = sample_starts(n, self.init, p, self._generator, dev, dt)
+            if self.edge_fraction > 0:
+                edge = torch.rand(n, 1, generator=self._generator, device=dev, dtype=dt)
+                edge_starts = sample_edge_starts(n, p, self.edge_width, self._generator, dev, dt)
+                starts = torch.where(edge < self.edge_fraction, edge_starts, starts)
         # drawn after the starts, in this order, from the same generator (same seed: same
         # starts, currents and courses)
         fresh = {}

@@ -70,7 +70,9 @@ def make_env(cfg: DictConfig, params: ShipParams, reward: RewardParams,
     def one_env() -> ShipSteeringEnv:
         return ShipSteeringEnv(cfg.env.num_ships, init=cfg.env.init, params=params,
                                reward=reward, device=device, check_actions=False,
-                               compile=cfg.env.compile)
+                               compile=cfg.env.compile,
+                               edge_fraction=cfg.env.edge_starts.fraction,
+                               edge_width=cfg.env.edge_starts.width)
 
     base = one_env() if cfg.env.num_envs == 1 else SerialEnv(cfg.env.num_envs, one_env)
     transforms = [InitTracker(), RewardSum()]
