@@ -95,6 +95,26 @@ def test_reset_refuses_bad_states(state):
         ShipSteeringGymEnv().reset(options={"state": state})
 
 
+def test_edge_starts_near_a_wall_heading_out_and_refused_when_bad():
+    env = ShipSteeringGymEnv(init="random", edge_fraction=1.0, edge_width=30.0)
+    size = env.params.field_size
+    for episode in range(200):
+        obs, _ = env.reset(seed=episode)
+        x, y, theta = (float(v) for v in obs[:3])
+        walls = [(x, (-1, 0)), (size - x, (1, 0)), (y, (0, -1)), (size - y, (0, 1))]
+        depth, (nx, ny) = min(walls)
+        assert depth <= 30.0 + 1e-3, obs
+        if sorted(w[0] for w in walls)[1] > 30.0:  # away from a corner: heading out
+            assert math.sin(theta) * nx + math.cos(theta) * ny >= -1e-6, obs
+    plain = ShipSteeringGymEnv(init="random").reset(seed=7)[0]
+    none = ShipSteeringGymEnv(init="random", edge_fraction=0.0).reset(seed=7)[0]
+    np.testing.assert_array_equal(plain, none)
+    with pytest.raises(ValueError, match="edge_fraction"):
+        ShipSteeringGymEnv(init="fixed", edge_fraction=0.5)
+    with pytest.raises(ValueError, match="edge_width"):
+        ShipSteeringGymEnv(init="random", edge_width=-1.0)
+
+
 def test_invalid_arguments_are_refused():
     with pytest.raises(ValueError, match="init='foo'"):
         ShipSteeringGymEnv(init="foo")

@@ -7,6 +7,8 @@ Registered as ``shiprl/ShipSteering-v0`` on ``import shiprl``::
 
 Observation ``[x, y, theta, theta_dot]`` (float32, SI units), action ``[r]`` in rad/s within
 +-pi/12. ``info`` carries ``"success"`` (the gate was passed) and ``"out_of_bounds"``.
+``edge_fraction`` and ``edge_width`` draw that share of the random starts near a wall, heading
+out of the field, as ``ShipSteeringEnv``'s do (a training distribution).
 
 With a current or a course (``params=ShipParams(current=..., course=...)``) the observation
 follows :func:`shiprl.envs.task.observation_layout`, ``info`` adds the episode's ``"current"``
@@ -23,7 +25,13 @@ from gymnasium import spaces
 
 from shiprl.envs.dynamics import ShipParams
 from shiprl.envs.rewards import RewardParams, step_reward
-from shiprl.envs.ship_env import INITS, ShipSteeringEnv, sample_starts, validated_starts
+from shiprl.envs.ship_env import (
+    INITS,
+    ShipSteeringEnv,
+    check_edge_starts,
+    draw_starts,
+    validated_starts,
+)
 from shiprl.envs.task import (
     course_step,
     observe,
@@ -44,6 +52,8 @@ class ShipSteeringGymEnv(gym.Env):
         params: ShipParams | None = None,
         reward: RewardParams | None = None,
         render_mode: str | None = None,
+        edge_fraction: float = 0.0,
+        edge_width: float = 40.0,
         **param_overrides,
     ):
         if init not in INITS:
@@ -59,6 +69,9 @@ class ShipSteeringGymEnv(gym.Env):
         self.params = params
         self.reward_params = reward if reward is not None else RewardParams()
         self.init = init
+        # a share of the random starts near a wall, heading out (as ShipSteeringEnv's)
+        check_edge_starts(init, edge_fraction, edge_width, params)
+        self.edge_fraction, self.edge_width = float(edge_fraction), float(edge_width)
         self.render_mode = render_mode
         p = self.params
         # the same bounds as the TorchRL environment's observation spec
@@ -96,7 +109,9 @@ class ShipSteeringGymEnv(gym.Env):
                 name="options['state']",
             )
         else:
-            self._state = sample_starts(1, self.init, self.params, self._generator)
+            self._state = draw_starts(1, self.init, self.params, self._generator,
+                                      edge_fraction=self.edge_fraction,
+                                      edge_width=self.edge_width)
         p = self.params
         if p.has_current:  # drawn after the state, as in ShipSteeringEnv
             self._current = sample_currents(1, p, self._generator)

@@ -101,6 +101,33 @@ def sample_edge_starts(
     return torch.stack((x, y, theta, rate), -1)
 
 
+def check_edge_starts(init: str, fraction: float, width: float, params: ShipParams) -> None:
+    """Raise ``ValueError`` for an edge-start share outside [0, 1], one with fixed starts, or
+    a depth outside (0, field_size / 2]."""
+    if not 0.0 <= fraction <= 1.0:
+        raise ValueError(f"edge_fraction={fraction!r} is invalid: expected a number in [0, 1]")
+    if fraction > 0 and init != "random":
+        raise ValueError(f"edge_fraction={fraction!r} needs init='random' (got init={init!r})")
+    if not 0.0 < width <= params.field_size / 2:
+        raise ValueError(f"edge_width={width!r} is invalid: expected a number in "
+                         f"(0, {params.field_size / 2}] m")
+
+
+def draw_starts(
+    n: int, init: str, params: ShipParams, generator: torch.Generator | None, device=None,
+    dtype=torch.float32, edge_fraction: float = 0.0, edge_width: float = 40.0,
+) -> torch.Tensor:
+    """The environments' own start states: :func:`sample_starts`, then, with
+    ``edge_fraction > 0``, each replaced with that chance by one of
+    :func:`sample_edge_starts` (drawn after the starts, from the same generator)."""
+    starts = sample_starts(n, init, params, generator, device, dtype)
+    if edge_fraction > 0:
+        pick = torch.rand(n, 1, generator=generator, device=device, dtype=dtype)
+        edge = sample_edge_starts(n, params, edge_width, generator, device, dtype)
+        starts = torch.where(pick < edge_fraction, edge, starts)
+    return starts
+
+
 def validated_starts(
     given, params: ShipParams, n: int, dtype=torch.float32, device=None, name="start_state"
 ) -> torch.Tensor:
@@ -195,15 +222,7 @@ class ShipSteeringEnv(EnvBase):
         self.params = params if params is not None else ShipParams()
         self.reward_params = reward if reward is not None else RewardParams()
         self.init = init
-        if not 0.0 <= edge_fraction <= 1.0:
-            raise ValueError(f"edge_fraction={edge_fraction!r} is invalid: expected a number "
-                             "in [0, 1]")
-        if edge_fraction > 0 and init != "random":
-            raise ValueError(f"edge_fraction={edge_fraction!r} needs init='random' (got "
-                             f"init={init!r})")
-        if not 0.0 < edge_width <= self.params.field_size / 2:
-            raise ValueError(f"edge_width={edge_width!r} is invalid: expected a number in "
-                             f"(0, {self.params.field_size / 2}] m")
+        check_edge_starts(init, edge_fraction, edge_width, self.params)
         self.edge_fraction, self.edge_width = float(edge_fraction), float(edge_width)
         self.dtype = dtype
         self.check_actions = check_actions
@@ -275,11 +294,8 @@ class ShipSteeringEnv(EnvBase):
             if starts.shape[-1] == 6:
                 starts, current = starts[:, :4], starts[:, 4:]
         else:
-            starts = sample_starts(n, self.init, p, self._generator, dev, dt)
-            if self.edge_fraction > 0:
-                edge = torch.rand(n, 1, generator=self._generator, device=dev, dtype=dt)
-                edge_starts = sample_edge_starts(n, p, self.edge_width, self._generator, dev, dt)
-                starts = torch.where(edge < self.edge_fraction, edge_starts, starts)
+            starts = draw_starts(n, self.init, p, self._generator, dev, dt,
+                                 self.edge_fraction, self.edge_width)
         # drawn after the starts, in this order, from the same generator (same seed: same
         # starts, currents and courses)
         fresh = {}
