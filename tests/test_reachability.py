@@ -83,9 +83,51 @@ def test_the_pursuit_row_is_the_pursuit_baseline_rolled_in_the_environment():
     assert (result.reachable | ~result.pursuit).all()  # whatever the pursuit passes is reachable
 
 
-def test_a_run_in_another_task_is_refused():
-    with pytest.raises(ValueError, match="paper's task"):
-        reachability(torch.zeros(1, 4), ShipParams(current={"max_speed": 1.0}))
+CURRENT = ShipParams(current={"max_speed": 2.0})
+
+
+def test_under_a_current_the_drift_decides_and_a_still_current_is_the_paper_task():
+    # 5 m from the west wall heading north, carried west at 2 m/s: out within 13 steps,
+    # while a hard turn from rest brings the heading to about 0.13 rad by then, whose
+    # 3 sin(0.13) = 0.4 m/s eastwards is far from undoing the drift. 10 m south of the gate
+    # heading north with 1 m/s eastwards: 17 steps north, 3.4 m east, through the gate.
+    starts = torch.tensor([[5.0, 500.0, 0.0, 0.0, -2.0, 0.0],
+                           [900.0, 890.0, 0.0, 0.0, 1.0, 0.0]])
+    result = reachability(starts, CURRENT, max_turn_steps=40, turn_step=10)
+    assert result.reachable.tolist() == [False, True]
+    assert result.pursuit.tolist() == [False, True]
+    # with the current at rest the course-over-ground pursuit is the pursuit: the same
+    # starts passed and saved as in the paper's task
+    from shiprl.envs.ship_env import sample_starts
+
+    plain = sample_starts(60, "random", PARAMS, torch.Generator().manual_seed(7))
+    still = torch.cat((plain, torch.zeros(60, 2)), -1)
+    a = reachability(plain, PARAMS, max_turn_steps=40, turn_step=20)
+    b = reachability(still, CURRENT, max_turn_steps=40, turn_step=20)
+    assert a.pursuit.tolist() == b.pursuit.tolist() and not a.pursuit.all()
+    assert a.reachable.tolist() == b.reachable.tolist()
+
+
+def test_the_cog_pursuit_row_is_the_baseline_rolled_in_the_environment_under_a_current():
+    from shiprl.evaluation.baselines import make_baseline
+    from shiprl.evaluation.evaluate import make_starts
+    from shiprl.evaluation.rollout import PASSED, rollout
+
+    starts = make_starts("random", 80, 7, CURRENT)
+    assert starts.shape == (80, 6)
+    result = reachability(starts, CURRENT, max_turn_steps=20, turn_step=20)
+    episodes = rollout(make_baseline("cog_pursuit", CURRENT), starts, CURRENT)
+    assert result.pursuit.tolist() == (episodes.outcome == PASSED).tolist()
+    assert not result.pursuit.all()
+
+
+def test_other_tasks_and_mismatched_starts_are_refused():
+    with pytest.raises(ValueError, match="course slalom"):
+        reachability(torch.zeros(1, 4), ShipParams(course={"name": "slalom"}))
+    with pytest.raises(ValueError, match=r"expected \(M, 6\) rows"):
+        reachability(torch.zeros(1, 4), CURRENT)
+    with pytest.raises(ValueError, match=r"expected \(M, 4\) rows"):
+        reachability(torch.zeros(1, 6), PARAMS)
 
 
 def test_the_command_compares_a_policy_with_the_pursuit_and_refuses_bad_input(tmp_path):
@@ -114,4 +156,10 @@ def test_the_command_compares_a_policy_with_the_pursuit_and_refuses_bad_input(tm
     (run / ".hydra" / "config.yaml").write_text("env:\n  current:\n    max_speed: 1.0\n")
     current.rename(run / "policy.pt")
     other = run_module("shiprl.reachability", str(run), cwd=tmp_path)
-    assert other.returncode == 2 and "paper's task" in other.stderr and str(run) in other.stderr
+    assert other.returncode == 2 and str(run) in other.stderr
+    assert "pass --current-max-speed 1.0" in other.stderr
+    # given the run's current, the command rolls its policy under that current
+    same = run_module("shiprl.reachability", str(run), "--current-max-speed", "1.0",
+                      "--num-starts", "20", "--max-turn-steps", "10", cwd=tmp_path)
+    assert same.returncode == 0, same.stderr
+    assert "current of up to 1.0 m/s" in same.stdout and "cog_pursuit baseline" in same.stdout

@@ -4,10 +4,12 @@
 A learner's success on the random starts reads differently once it is known how many of
 those starts any controller can save: a ship that starts a few metres from a wall, heading
 out, leaves the field whatever it is told (its turning rate lags the command with the time
-constant T). This module estimates that set for the paper's task (one gate, no current) with
-a family of simple controllers: turn hard to one side (``-max_rate`` or ``+max_rate``) for
-``k`` steps, then steer with the pursuit baseline. ``k = 0`` is the pursuit itself. A start
-is *reachable* when some member of the family passes the gate from it within the time limit.
+constant T). This module estimates that set for the one gate of the paper's task, with or
+without a current, with a family of simple controllers: turn hard to one side
+(``-max_rate`` or ``+max_rate``) for ``k`` steps, then steer with the pursuit baseline (under a
+current the course-over-ground pursuit, ``cog_pursuit``, which compensates it). ``k = 0`` is
+that pursuit itself. A start is *reachable* when some member of the family passes the gate
+from it within the time limit.
 
 The reachable fraction is a lower bound of what the best controller attains (each member is a
 controller that passes from those starts), and the starts outside it are what the family
@@ -31,7 +33,8 @@ import numpy as np
 import torch
 
 from shiprl.analysis.report import DEFAULT_NUM_STARTS, DEFAULT_START_SEED
-from shiprl.envs.dynamics import ShipParams, transition
+from shiprl.envs.dynamics import CurrentParams, ShipParams, transition
+from shiprl.envs.task import observe, start_ground_velocity
 from shiprl.evaluation.baselines import PursuitController
 from shiprl.evaluation.evaluate import check_count, load_controller, make_starts
 from shiprl.evaluation.rollout import PASSED, rollout
@@ -46,7 +49,7 @@ class Reachability:
     """Per start (index-aligned with ``starts``): whether the pursuit passes, whether some
     member of the family does, and a hard turn that saves it where the pursuit does not."""
 
-    starts: torch.Tensor  # [M, 4]
+    starts: torch.Tensor  # [M, 4], or [M, 6] with the current (c_x, c_y)
     pursuit: np.ndarray  # [M] bool: the pursuit baseline passes
     reachable: np.ndarray  # [M] bool: some member of the family passes
     turn: np.ndarray  # [M] int: a saving hard turn, -1 (left) or +1 (right); else 0
@@ -67,6 +70,11 @@ def family(max_turn_steps: int = MAX_TURN_STEPS, turn_step: int = TURN_STEP
     return [(0, 0)] + [(d, k) for d in (-1, 1) for k in steps]
 
 
+def base_controller(params: ShipParams) -> PursuitController:
+    """The member with no turn: the pursuit, over ground under a current (``cog_pursuit``)."""
+    return PursuitController(params, over_ground=params.has_current)
+
+
 @torch.no_grad()
 def _passes(starts: torch.Tensor, members: list[tuple[int, int]], params: ShipParams
             ) -> torch.Tensor:
@@ -75,14 +83,19 @@ def _passes(starts: torch.Tensor, members: list[tuple[int, int]], params: ShipPa
     "not needed" as well as "fails"; only the rows still sailing are simulated."""
     m, v = starts.shape[0], len(members)
     row = torch.arange(v * m)  # member-major: row i * m + j is member i from start j
-    state = starts.repeat(v, 1)
+    state = starts[:, :4].repeat(v, 1)
+    current = ground = None
+    if params.has_current:
+        current = starts[:, 4:6].repeat(v, 1)
+        ground = start_ground_velocity(state, current, params)
     hard = torch.tensor([d * params.max_rate for d, _ in members]).repeat_interleave(m)
     turning = torch.tensor([k for _, k in members]).repeat_interleave(m)
-    pursuit = PursuitController(params)
+    pursuit = base_controller(params)
     passed = torch.zeros(v * m, dtype=torch.bool)
     for step in range(params.max_steps):
-        action = torch.where(step < turning, hard, pursuit(state).squeeze(-1))
-        result = transition(state, action.unsqueeze(-1), params, check_action=False)
+        steer = pursuit(observe(state, params, ground)).squeeze(-1)
+        action = torch.where(step < turning, hard, steer)
+        result = transition(state, action.unsqueeze(-1), params, current, check_action=False)
         passed[row[result.gate_passed]] = True
         saved = passed.reshape(v, m).any(0)
         keep = ~(result.gate_passed | result.out_of_bounds) & ~saved[row % m]
@@ -90,6 +103,8 @@ def _passes(starts: torch.Tensor, members: list[tuple[int, int]], params: ShipPa
             break
         row, state = row[keep], result.next_state[keep]
         turning, hard = turning[keep], hard[keep]
+        if current is not None:
+            current, ground = current[keep], result.ground_velocity[keep]
     return passed.reshape(v, m)
 
 
@@ -98,11 +113,17 @@ def reachability(starts: torch.Tensor, params: ShipParams | None = None,
                  ) -> Reachability:
     """Roll the pursuit from every start, then every hard turn of the family from the starts
     the pursuit loses (one batch of members x starts ships), each until it passes, leaves
-    the field or reaches ``params.max_steps``."""
+    the field or reaches ``params.max_steps``. With a current, ``starts`` are ``[M, 6]``
+    rows (the state, then the current), as :func:`shiprl.evaluation.evaluate.make_starts`
+    draws them."""
     params = params or ShipParams()
-    _check_paper_task(params, "the task")
+    _check_one_gate(params, "the task")
     members = family(max_turn_steps, turn_step)
-    starts = torch.as_tensor(starts, dtype=torch.float32).reshape(-1, 4)
+    width = 6 if params.has_current else 4
+    starts = torch.as_tensor(starts, dtype=torch.float32)
+    if starts.dim() != 2 or starts.shape[1] != width:
+        raise ValueError(f"starts have shape {tuple(starts.shape)}: expected (M, {width}) rows "
+                         f"for a current of up to {params.current.max_speed} m/s")
     pursuit = _passes(starts, members[:1], params)[0]
     lost = (~pursuit).nonzero().flatten()
     turns = _passes(starts[lost], members[1:], params)  # [members - 1, lost]
@@ -117,11 +138,10 @@ def reachability(starts: torch.Tensor, params: ShipParams | None = None,
     return Reachability(starts, pursuit.numpy(), reachable.numpy(), turn.numpy(), steps.numpy())
 
 
-def _check_paper_task(params: ShipParams, what: str) -> None:
-    if params.has_current or params.has_course:
-        raise ValueError(f"reachability covers the paper's task (one gate, no current): "
-                         f"{what} has a current up to {params.current.max_speed} m/s and "
-                         f"course {params.course.name}")
+def _check_one_gate(params: ShipParams, what: str) -> None:
+    if params.has_course:
+        raise ValueError(f"reachability covers the paper's one gate (with or without a "
+                         f"current): {what} has course {params.course.name}")
 
 
 def compare(name: str, passed: np.ndarray, reach: Reachability) -> dict:
@@ -139,20 +159,27 @@ def compare(name: str, passed: np.ndarray, reach: Reachability) -> dict:
 
 def build_table(num_starts: int = DEFAULT_NUM_STARTS, start_seed: int = DEFAULT_START_SEED,
                 policies: tuple[str, ...] = (), max_turn_steps: int = MAX_TURN_STEPS,
-                turn_step: int = TURN_STEP) -> str:
+                turn_step: int = TURN_STEP, current_max_speed: float = 0.0) -> str:
     """The Markdown table of the pursuit, the family and each controller of ``policies``
     (run folders, ``policy.pt`` files or baselines, as ``shiprl.evaluate``'s ``policy=``)
-    on ``num_starts`` random starts drawn with ``start_seed`` (the paper's task)."""
-    params = ShipParams()
+    on ``num_starts`` random starts drawn with ``start_seed``: the paper's task, or with
+    ``current_max_speed`` > 0 its gate under a current of up to that speed (m/s)."""
+    params = ShipParams(current=CurrentParams(max_speed=current_max_speed))
     starts = make_starts("random", num_starts, start_seed, params)
     family(max_turn_steps, turn_step)  # refuse a bad family before any work
     loaded = []
     for spec in policies:
         controller = load_controller(str(spec))
-        _check_paper_task(controller.params, str(spec))
+        _check_one_gate(controller.params, str(spec))
+        if controller.params.current.max_speed != params.current.max_speed:
+            raise ValueError(f"{spec} is of a task with a current of up to "
+                             f"{controller.params.current.max_speed} m/s, not "
+                             f"{params.current.max_speed} m/s: pass --current-max-speed "
+                             f"{controller.params.current.max_speed}")
         loaded.append((str(spec), controller.module))
     reach = reachability(starts, params, max_turn_steps, turn_step)
-    rows = [compare("pursuit baseline", reach.pursuit, reach),
+    base = "cog_pursuit baseline" if params.has_current else "pursuit baseline"
+    rows = [compare(base, reach.pursuit, reach),
             compare(f"reachable: a hard turn of 0-{max_turn_steps} steps, then the pursuit",
                     reach.reachable, reach)]
     for name, module in loaded:
@@ -160,7 +187,9 @@ def build_table(num_starts: int = DEFAULT_NUM_STARTS, start_seed: int = DEFAULT_
         rows.append(compare(name, episodes.outcome == PASSED, reach))
     columns = list(rows[0])
     lines = [
-        f"## Reachability: {num_starts} random starts (seed {start_seed}), the paper's task",
+        f"## Reachability: {num_starts} random starts (seed {start_seed}), "
+        + (f"the gate under a current of up to {params.current.max_speed} m/s (the pursuit: "
+           "cog_pursuit)" if params.has_current else "the paper's task"),
         "",
         "| " + " | ".join(columns) + " |",
         "|" + "|".join("---" if c == "controller" else "---:" for c in columns) + "|",
@@ -191,8 +220,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m shiprl.reachability", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("policies", nargs="*", metavar="POLICY",
-                        help="run folders, policy.pt files or baseline:NAME (the paper's "
-                             "task) to compare, as shiprl.evaluate's policy=")
+                        help="run folders, policy.pt files or baseline:NAME (of the task: "
+                             "one gate, the current's speed as given) to compare, as "
+                             "shiprl.evaluate's policy=")
     parser.add_argument("--num-starts", type=int, default=DEFAULT_NUM_STARTS,
                         help=f"random starts (default {DEFAULT_NUM_STARTS}, the test starts)")
     parser.add_argument("--start-seed", type=int, default=DEFAULT_START_SEED,
@@ -201,12 +231,15 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"longest hard turn, in steps (default {MAX_TURN_STEPS})")
     parser.add_argument("--turn-step", type=int, default=TURN_STEP,
                         help=f"spacing of the turn lengths, in steps (default {TURN_STEP})")
+    parser.add_argument("--current-max-speed", type=float, default=0.0,
+                        help="m/s: a current of up to this speed, drawn per start as the "
+                             "evaluation draws it (default 0: the paper's task)")
     parser.add_argument("--output", type=Path, default=None,
                         help="also write the table to this Markdown file")
     args = parser.parse_args(argv)
     try:
         text = build_table(args.num_starts, args.start_seed, tuple(args.policies),
-                           args.max_turn_steps, args.turn_step)
+                           args.max_turn_steps, args.turn_step, args.current_max_speed)
     except (ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
