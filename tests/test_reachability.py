@@ -113,10 +113,11 @@ def test_the_cog_pursuit_row_is_the_baseline_rolled_in_the_environment_under_a_c
     from shiprl.evaluation.evaluate import make_starts
     from shiprl.evaluation.rollout import PASSED, rollout
 
-    starts = make_starts("random", 80, 7, CURRENT)
+    short = ShipParams(current={"max_speed": 2.0}, max_steps=1500)  # timeouts count too
+    starts = make_starts("random", 80, 7, short)
     assert starts.shape == (80, 6)
-    result = reachability(starts, CURRENT, max_turn_steps=20, turn_step=20)
-    episodes = rollout(make_baseline("cog_pursuit", CURRENT), starts, CURRENT)
+    result = reachability(starts, short, max_turn_steps=20, turn_step=20)
+    episodes = rollout(make_baseline("cog_pursuit", short), starts, short)
     assert result.pursuit.tolist() == (episodes.outcome == PASSED).tolist()
     assert not result.pursuit.all()
 
