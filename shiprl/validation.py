@@ -16,7 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 from shiprl.algorithms import ALGORITHMS
 from shiprl.envs import RewardParams, ShipParams
 from shiprl.envs.dynamics import CourseParams, CurrentParams
-from shiprl.envs.ship_env import INITS
+from shiprl.envs.ship_env import INITS, check_edge_starts
 from shiprl.models import FEATURES
 from shiprl.training.compile import CompileOptions
 from shiprl.training.device import resolve_device
@@ -100,7 +100,7 @@ def validate_config(cfg: DictConfig) -> None:
     algos = tuple(ALGORITHMS)
     _check(cfg.algo.name in algos, "algo.name", cfg.algo.name, f"one of {algos}")
     _check(cfg.env.init in INITS, "env.init", cfg.env.init, f"one of {INITS}")
-    ship_params(cfg)
+    params = ship_params(cfg)
     reward_params(cfg)
     _check(cfg.threads >= 1, "threads", cfg.threads, "an integer >= 1")
     device = run_device(cfg)
@@ -108,13 +108,11 @@ def validate_config(cfg: DictConfig) -> None:
     _check(cfg.env.num_ships >= 1, "env.num_ships", cfg.env.num_ships, "an integer >= 1")
     _check(cfg.env.num_envs >= 1, "env.num_envs", cfg.env.num_envs, "an integer >= 1")
     edge = cfg.env.edge_starts
-    _check(0 <= edge.fraction <= 1, "env.edge_starts.fraction", edge.fraction,
-           "a number in [0, 1]")
-    _check(edge.fraction == 0 or cfg.env.init == "random", "env.edge_starts.fraction",
-           edge.fraction, f"0 with env.init={cfg.env.init} (edge starts replace random starts)")
-    half = cfg.env.params.field_size / 2
-    _check(0 < edge.width <= half, "env.edge_starts.width", edge.width,
-           f"a number in (0, env.params.field_size / 2 = {half}] m")
+    try:  # the environments' own check, naming the config's keys
+        check_edge_starts(cfg.env.init, edge.fraction, edge.width, params,
+                          ("env.edge_starts.fraction", "env.edge_starts.width"))
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
     ships = cfg.env.num_ships * cfg.env.num_envs
     fpb = cfg.collector.frames_per_batch
     _check(fpb >= ships and fpb % ships == 0, "collector.frames_per_batch", fpb,

@@ -101,15 +101,19 @@ def sample_edge_starts(
     return torch.stack((x, y, theta, rate), -1)
 
 
-def check_edge_starts(init: str, fraction: float, width: float, params: ShipParams) -> None:
+def check_edge_starts(init: str, fraction: float, width: float, params: ShipParams,
+                      names: tuple[str, str] = ("edge_fraction", "edge_width")) -> None:
     """Raise ``ValueError`` for an edge-start share outside [0, 1], one with fixed starts, or
-    a depth outside (0, field_size / 2]."""
+    a depth outside (0, field_size / 2]; ``names`` are what the message calls the two values
+    (the config passes its keys)."""
+    fraction_name, width_name = names
     if not 0.0 <= fraction <= 1.0:
-        raise ValueError(f"edge_fraction={fraction!r} is invalid: expected a number in [0, 1]")
+        raise ValueError(f"{fraction_name}={fraction!r} is invalid: expected a number in [0, 1]")
     if fraction > 0 and init != "random":
-        raise ValueError(f"edge_fraction={fraction!r} needs init='random' (got init={init!r})")
+        raise ValueError(f"{fraction_name}={fraction!r} is invalid: expected 0 with "
+                         f"init={init!r} (edge starts replace random starts)")
     if not 0.0 < width <= params.field_size / 2:
-        raise ValueError(f"edge_width={width!r} is invalid: expected a number in "
+        raise ValueError(f"{width_name}={width!r} is invalid: expected a number in "
                          f"(0, {params.field_size / 2}] m")
 
 
