@@ -11,7 +11,7 @@ import torch
 
 from shiprl.analysis import bench
 from shiprl.envs import dynamics
-from shiprl.training.compile import compiled_transition, transition_replaced
+from shiprl.training.compile import compiled_transition
 
 
 def test_ddpg_update_flops_count_every_product_of_ddpgloss():
@@ -50,17 +50,6 @@ def test_sb3_runner_trains_on_a_filled_buffer_and_leaves_no_log_folder(kind, tmp
     assert list(tmp_path.iterdir()) == []
 
 
-def test_transition_replaced_restores_the_environment_modules():
-    import shiprl.envs.ship_env  # noqa: F401  (the modules that import transition)
-
-    def fake(*args, **kwargs):
-        raise AssertionError
-
-    with transition_replaced(fake) as patched:
-        assert all(m.transition is fake for m in patched)
-    assert all(m.transition is dynamics.transition for m in patched)
-
-
 @pytest.mark.slow
 def test_compiled_transition_gives_the_eager_step():
     params = dynamics.ShipParams()
@@ -71,6 +60,7 @@ def test_compiled_transition_gives_the_eager_step():
     action = (torch.rand(4096, 1, generator=g) * 2 - 1) * 0.3
     eager = dynamics.transition(state, action, params)
     compiled = compiled_transition()(state, action, params)
+    assert compiled.gate_passed.dtype == compiled.out_of_bounds.dtype == torch.bool
     for got, want in zip(compiled, eager, strict=True):
         if want is None:
             assert got is None

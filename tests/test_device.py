@@ -119,26 +119,52 @@ def test_training_stops_at_the_first_batch_with_a_nan_action_before_it_is_stored
 
 # ----------------------------------------------------------------------------- env.compile
 @pytest.mark.slow
-@pytest.mark.parametrize("current", [0.0, 2.0])  # with a current the state is a slice of rows
-def test_the_compiled_environment_steps_as_the_eager_one(current):
-    from shiprl.envs.dynamics import CurrentParams
+@pytest.mark.parametrize("task", ["paper", "current", "slalom"])  # the state a slice of rows
+def test_the_compiled_environment_steps_as_the_eager_one(task):
+    from shiprl.envs.dynamics import CourseParams, CurrentParams
 
-    params = ShipParams(current=CurrentParams(max_speed=current))
+    extra = {"current": CurrentParams(max_speed=2.0)} if task == "current" else {}
+    if task == "slalom":
+        extra = {"course": CourseParams(name="slalom")}
+    params = ShipParams(max_steps=6, **extra)  # truncations within the 20 steps
     eager = ShipSteeringEnv(num_ships=256, init="random", params=params, seed=3)
-    fused = ShipSteeringEnv(num_ships=256, init="random", params=params, seed=3, compile=True,
+    fused = ShipSteeringEnv(num_ships=256, init="random", params=params, seed=3, compile_step=True,
                             check_actions=False)
     a, b = eager.reset(), fused.reset()
     torch.testing.assert_close(a["observation"], b["observation"], rtol=0, atol=0)
     gen = torch.Generator().manual_seed(0)
+    truncated = 0
+    torch._dynamo.reset()
+    counters = torch._dynamo.utils.counters
+    counters.clear()
     for _ in range(20):
         action = (torch.rand(256, 1, generator=gen) * 2 - 1) * params.max_rate * 1.5
         a["action"], b["action"] = action, action.clone()
         a, b = eager.step(a)["next"], fused.step(b)["next"]
+        assert set(b.keys()) == set(a.keys())
         torch.testing.assert_close(b["observation"], a["observation"], rtol=1e-6, atol=1e-4)
-        for key in ("success", "out_of_bounds", "reward"):
+        for key in ("success", "out_of_bounds", "reward", "done", "terminated", "truncated",
+                    "step_count"):
             torch.testing.assert_close(b[key], a[key], rtol=1e-6, atol=1e-6)
+        truncated += int(a["truncated"].sum())
         a = a.exclude("reward", "done", "terminated", "truncated")
         b = b.exclude("reward", "done", "terminated", "truncated")
+    assert truncated > 0
+    assert counters["stats"]["unique_graphs"] >= 1  # the fused step did run compiled
+
+
+def test_env_compile_compiles_the_training_environment_step():
+    from shiprl.envs.ship_env import ship_step
+    from shiprl.training.trainer import make_env
+    from shiprl.validation import reward_params, ship_params
+
+    def base(overrides):
+        cfg = compose_config([*TINY, *overrides])
+        return make_env(cfg, ship_params(cfg), reward_params(cfg)).base_env
+
+    assert base([])._ship_step is ship_step
+    compiled = base(["env.compile=true"])._ship_step
+    assert compiled is not ship_step and callable(compiled)
 
 
 def test_env_compile_is_a_config_option(tmp_path):

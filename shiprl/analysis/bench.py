@@ -5,19 +5,19 @@ Each section is a function ``(args) -> None`` that prints its own table, registe
 requested sections, all of them by default.
 
 Section ``env``: environment frames per second (one frame = one ship-step) for N ships at once,
+the environment built as the trainer builds it (actions checked per batch, not per step):
 
 - ``env.step``: a Python loop of ``env.step`` with a random action, taking ``["next"]``;
 - ``env.rollout``: ``env.rollout(T, break_when_any_done=False)`` (random policy, auto-reset);
 - ``Collector``: ``torchrl.collectors.Collector`` with ``policy=None`` (random policy),
   ``frames_per_batch = N * T``, one batch timed per repeat;
+- ``env.step, compiled``: the ``env.step`` loop of ``ShipSteeringEnv(compile_step=True)``
+  (the ``env.compile`` option: the per-ship step compiled by ``torch.compile``);
 - ``bare``: the same equations as plain tensor code, :func:`shiprl.envs.dynamics.transition`
   in a loop with the same random actions as the ``env.step`` loop;
-
-- ``step, compiled transition``: the ``env.step`` loop with the transition compiled by
-  ``torch.compile`` (:func:`shiprl.training.compile.compiled_transition`, swapped in from outside);
-- ``step, compiled _step``: the ``env.step`` loop with the environment's whole ``_step``
-  compiled (the transition, the reward and the output tensordict);
-- ``compiled transition``: ``bare`` with the compiled transition;
+- ``compiled transition``: ``bare`` with the compiled transition
+  (:func:`shiprl.training.compile.compiled_transition`);
+- ``random actions``: the loop's random actions alone (part of every loop above);
 
 each the median over ``--repeats`` timed repeats after one warm-up (which compiles; the
 repeats go round-robin, so that all see the same machine load), and ``step/bare``, the ratio
@@ -37,7 +37,6 @@ Section ``train``: end-to-end training throughput of each learner.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import platform
 import statistics
 import time
@@ -109,18 +108,19 @@ def print_table(header: list[str], rows: list[list[str]]) -> None:
 
 
 # ----------------------------------------------------------------------------- env section
-def _env(n: int) -> ShipSteeringEnv:
+def _env(n: int, compile_step: bool = False) -> ShipSteeringEnv:
     # random starts; the default time limit (5000 steps) so that auto-resets happen as in
-    # training, out-of-field ships included
-    return ShipSteeringEnv(num_ships=n, init="random", params=ShipParams(), seed=0)
+    # training, out-of-field ships included; actions checked per batch, as the trainer does
+    return ShipSteeringEnv(num_ships=n, init="random", params=ShipParams(), seed=0,
+                           check_actions=False, compile_step=compile_step)
 
 
 def _random_actions(n: int, params: ShipParams, generator: torch.Generator) -> torch.Tensor:
     return (torch.rand(n, 1, generator=generator) * 2 - 1) * params.max_rate
 
 
-def step_runner(n: int, steps: int) -> Callable[[], int]:
-    env = _env(n)
+def step_runner(n: int, steps: int, compile_step: bool = False) -> Callable[[], int]:
+    env = _env(n, compile_step)
     generator = torch.Generator().manual_seed(0)
     td = env.reset()
 
@@ -129,6 +129,18 @@ def step_runner(n: int, steps: int) -> Callable[[], int]:
         for _ in range(steps):
             td["action"] = _random_actions(n, env.params, generator)
             td = env.step(td)["next"]
+        return n * steps
+
+    return run
+
+
+def actions_runner(n: int, steps: int) -> Callable[[], int]:
+    """The random actions of the loops above, alone."""
+    params, generator = ShipParams(), torch.Generator().manual_seed(0)
+
+    def run() -> int:
+        for _ in range(steps):
+            _random_actions(n, params, generator)
         return n * steps
 
     return run
@@ -143,8 +155,8 @@ def bare_runner(n: int, steps: int, transition_fn=transition) -> Callable[[], in
     def run() -> int:
         nonlocal state
         for _ in range(steps):
-            state = transition_fn(state, _random_actions(n, params, generator),
-                                  params).next_state
+            state = transition_fn(state, _random_actions(n, params, generator), params,
+                                  check_action=False).next_state
         return n * steps
 
     return run
@@ -178,29 +190,6 @@ def collector_runner(n: int, steps: int, batches: int) -> tuple[Callable[[], int
     return run, collector
 
 
-def compiled_step_runner(n: int, steps: int, transition_fn=None) -> Callable[[], int]:
-    """The ``env.step`` loop with the environment's transition replaced by the compiled one
-    (``transition_fn``), or, when None, with the environment's whole ``_step`` compiled."""
-    from shiprl.training.compile import transition_replaced
-
-    env = _env(n)
-    if transition_fn is None:
-        env._step = torch.compile(env._step)
-    generator = torch.Generator().manual_seed(0)
-    td = env.reset()
-
-    def run() -> int:
-        nonlocal td
-        with (transition_replaced(transition_fn) if transition_fn is not None
-              else contextlib.nullcontext()):
-            for _ in range(steps):
-                td["action"] = _random_actions(n, env.params, generator)
-                td = env.step(td)["next"]
-        return n * steps
-
-    return run
-
-
 def _quiet_dynamo() -> None:
     """torch.compile warns once per graph break (the transition's non-finite action check is
     one, on purpose); keep the tables readable."""
@@ -229,11 +218,11 @@ def env_section(args: argparse.Namespace) -> None:
             runners.update(rollout=rollout_runner(n, steps), collector=collect)
         start = time.perf_counter()
         if n >= MIN_COMPILED:
-            runners["compiled step"] = compiled_step_runner(n, steps, compiled)
-            runners["compiled _step"] = compiled_step_runner(n, steps)
+            runners["compiled step"] = step_runner(n, steps, compile_step=True)
         runners["bare"] = bare_runner(n, steps)
         if n >= MIN_COMPILED:
             runners["compiled bare"] = bare_runner(n, steps, compiled)
+        runners["actions"] = actions_runner(n, steps)
         try:
             rate = median_rates(runners, args.repeats)
         finally:
@@ -246,13 +235,13 @@ def env_section(args: argparse.Namespace) -> None:
 
         rows.append([str(n), str(steps), cell("step"), cell("rollout"), cell("collector"),
                      f"{rate['collector'] / rate['step']:.0%}" if "collector" in rate else "-",
-                     cell("compiled step"), cell("compiled _step"), cell("bare"),
-                     cell("compiled bare"), f"{rate['bare'] / rate['step']:.2f}"])
+                     cell("compiled step"), cell("bare"), cell("compiled bare"),
+                     cell("actions"), f"{rate['bare'] / rate['step']:.2f}"])
         print(f"  N={n} done ({elapsed:.0f} s with compiling)", flush=True)
     print()
     print_table(["N", "T", "env.step", "env.rollout", "Collector", "Collector/step",
-                 "step, compiled transition", "step, compiled _step", "bare transition",
-                 "compiled transition", "step/bare time"], rows)
+                 "env.step, compiled", "bare transition", "compiled transition",
+                 "random actions", "step/bare time"], rows)
     print(f"\nRollout and Collector are left out above N = {MAX_COLLECTED} (their batch of "
           f"N x T frames would take gigabytes), the compiled runs below N = {MIN_COMPILED}.")
     print()

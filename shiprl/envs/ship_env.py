@@ -32,6 +32,7 @@ heading out of it (:func:`sample_edge_starts`): a training distribution only.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -176,6 +177,46 @@ def validated_starts(
     return state if current is None else torch.cat((state, current), -1)
 
 
+class ShipStep(NamedTuple):
+    """What :func:`ship_step` returns, batched ``[N, ...]`` as the environment writes it."""
+
+    next_state: torch.Tensor  # [N, 4]
+    ground_velocity: torch.Tensor | None  # [N, 2] with a current, else None
+    gates_passed: torch.Tensor | None  # [N, 1] int64 with a course (the target after the step)
+    step_count: torch.Tensor  # [N, 1] int64
+    reward: torch.Tensor  # [N, 1]
+    success: torch.Tensor  # [N, 1] bool
+    out_of_bounds: torch.Tensor  # [N, 1] bool
+    terminated: torch.Tensor  # [N, 1] bool
+    truncated: torch.Tensor  # [N, 1] bool
+    done: torch.Tensor  # [N, 1] bool
+
+
+SHIP_STEP_FLAGS = ("success", "out_of_bounds", "terminated", "truncated", "done")  # bools
+
+
+def ship_step(state: torch.Tensor, action: torch.Tensor, step_count: torch.Tensor,
+              params: ShipParams, reward: RewardParams, current: torch.Tensor | None = None,
+              course: torch.Tensor | None = None, passed: torch.Tensor | None = None,
+              check_action: bool = True) -> ShipStep:
+    """Every per-ship computation of one environment step, on plain tensors: the task's step
+    (:func:`shiprl.envs.task.course_step`), the reward, the step count and the done flags.
+    Kept apart from the tensordict work so that ``compile_step=True`` fuses all of it into a few
+    loops over the ships, not only the physics."""
+    stepped = course_step(state, action, params, current, course, passed, check_action,
+                          reward.shaped)
+    result = stepped.result
+    steps = step_count + 1
+    success = stepped.success.unsqueeze(-1)
+    out = stepped.out_of_bounds.unsqueeze(-1)
+    terminated = success | out
+    truncated = (steps >= params.episode_steps) & ~terminated
+    gates = None if passed is None else stepped.target.unsqueeze(-1)
+    return ShipStep(result.next_state, result.ground_velocity, gates, steps,
+                    step_reward(result, reward).unsqueeze(-1), success, out, terminated,
+                    truncated, terminated | truncated)
+
+
 class ShipSteeringEnv(EnvBase):
     """The ship-steering task of Miller, Sutton & Werbos as used by Tuyen et al. (2017).
 
@@ -189,8 +230,10 @@ class ShipSteeringEnv(EnvBase):
         device, dtype: where and in which float type ships are simulated (float32 default).
         check_actions: refuse a non-finite action on every step (one host synchronisation
             per step). The trainer turns it off and checks each collected batch instead.
-        compile: step the dynamics through ``torch.compile`` (one fused kernel loop instead
-            of dozens of small ones; worth its compile time at large ``num_ships``).
+        compile_step: step the ships through ``torch.compile`` (:func:`ship_step`: the
+            dynamics, reward and done flags in one fused kernel instead of dozens of small
+            ones; worth its compile time at large ``num_ships``). Not ``compile``: TorchRL's
+            ``EnvBase`` takes that keyword itself (it compiles ``step_and_maybe_reset``).
         edge_fraction, edge_width: with random starts, each drawn start is replaced with
             chance ``edge_fraction`` by one of :func:`sample_edge_starts` (``edge_width``
             metres deep). 0, the default, draws nothing more: the paper's starts exactly.
@@ -208,7 +251,7 @@ class ShipSteeringEnv(EnvBase):
         device: str | torch.device = "cpu",
         dtype: torch.dtype = torch.float32,
         check_actions: bool = True,
-        compile: bool = False,
+        compile_step: bool = False,
         edge_fraction: float = 0.0,
         edge_width: float = 40.0,
     ):
@@ -230,12 +273,12 @@ class ShipSteeringEnv(EnvBase):
         self.edge_fraction, self.edge_width = float(edge_fraction), float(edge_width)
         self.dtype = dtype
         self.check_actions = check_actions
-        if compile:
+        if compile_step:
             from shiprl.training.compile import compile_column_major
 
-            self._course_step = compile_column_major(course_step, dynamic=False)
+            self._ship_step = compile_column_major(ship_step, SHIP_STEP_FLAGS, dynamic=False)
         else:
-            self._course_step = course_step
+            self._ship_step = ship_step
         self._generator = torch.Generator(device=self.device)
         self._make_specs()
         self.set_seed(0 if seed is None else seed)
@@ -374,31 +417,16 @@ class ShipSteeringEnv(EnvBase):
         current = tensordict.get("current") if p.has_current else None
         course = tensordict.get("course") if p.has_course else None
         passed = tensordict.get("gates_passed").squeeze(-1) if p.has_course else None
-        stepped = self._course_step(state, action, p, current, course, passed,
-                                    self.check_actions, self.reward_params.shaped)
-        result = stepped.result
-        steps = tensordict.get("step_count") + 1
-        success = stepped.success.unsqueeze(-1)
-        out = stepped.out_of_bounds.unsqueeze(-1)
-        terminated = success | out
-        truncated = (steps >= p.episode_steps) & ~terminated
-        reward = step_reward(result, self.reward_params).unsqueeze(-1)
-        if p.has_current or p.has_course:
-            parts = {"state": result.next_state, "current": current, "course": course,
-                     "gates_passed": None if passed is None else stepped.target.unsqueeze(-1)}
-            td = TensorDict(step_count=steps, success=success, out_of_bounds=out,
-                            reward=reward, done=terminated | truncated, terminated=terminated,
-                            truncated=truncated, batch_size=self.batch_size, device=self.device)
-            return self._observed(td, parts, result.ground_velocity)
-        return TensorDict(
-            observation=result.next_state,
-            step_count=steps,
-            success=success,
-            out_of_bounds=out,
-            reward=reward,
-            done=terminated | truncated,
-            terminated=terminated,
-            truncated=truncated,
-            batch_size=self.batch_size,
-            device=self.device,
-        )
+        out = self._ship_step(state, action, tensordict.get("step_count"), p,
+                              self.reward_params, current, course, passed, self.check_actions)
+        observed = p.has_current or p.has_course  # the observation is more than the state
+        entries = {} if observed else {"observation": out.next_state}
+        entries.update(step_count=out.step_count, success=out.success,
+                       out_of_bounds=out.out_of_bounds, reward=out.reward, done=out.done,
+                       terminated=out.terminated, truncated=out.truncated)
+        td = TensorDict(entries, batch_size=self.batch_size, device=self.device)
+        if not observed:
+            return td
+        parts = {"state": out.next_state, "current": current, "course": course,
+                 "gates_passed": out.gates_passed}
+        return self._observed(td, parts, out.ground_velocity)

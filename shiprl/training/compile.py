@@ -29,9 +29,7 @@ The config keys (proposed for ``conf/config.yaml``, defaults in :data:`COMPILE_D
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Callable, Mapping
-from contextlib import contextmanager
 from dataclasses import dataclass, fields
 
 import torch
@@ -46,7 +44,6 @@ __all__ = [
     "compile_policy",
     "compiled_transition",
     "make_update",
-    "transition_replaced",
 ]
 
 COMPILE_DEFAULTS = {"enabled": False, "mode": None, "cudagraphs": False, "policy": True}
@@ -269,16 +266,34 @@ def compile_policy(policy, compile_cfg=None):
 
 
 # --------------------------------------------------------------------------- the environment
-def compile_column_major(step: Callable, **compile_kwargs) -> Callable:
+def compile_column_major(step: Callable, bool_fields: tuple[str, ...] = (),
+                         **compile_kwargs) -> Callable:
     """``torch.compile(step)`` for a ``step(state [N, k], ...)`` of the ships, fed the state
     column by column in memory (``state.t().contiguous().t()``; no copy when it already is).
     torch.compile's CPU code is vectorised over contiguous columns only: on interleaved
     (x, y, theta, theta_dot) rows it stays scalar, about 3x slower at a million ships. One
-    layout also keeps it to one graph."""
+    layout also keeps it to one graph.
+
+    ``bool_fields`` names the boolean tensors of the step's result (a NamedTuple): the
+    compiled code returns them as floats, turned back into bools outside it. torch.compile's
+    CPU code stores bools slowly: the environment's whole step with its five flags ran at
+    3.8e7 ship-steps/s stored as bools and 1.2e8 stored as floats then converted (two
+    threads, a million ships; README, Speed)."""
+    inner = step
+    if bool_fields:
+        def step(*args, **kwargs):
+            out = inner(*args, **kwargs)
+            return out._replace(**{name: getattr(out, name).float() for name in bool_fields
+                                   if getattr(out, name) is not None})
+
     compiled = torch.compile(step, **compile_kwargs)
 
     def run(state: torch.Tensor, *args, **kwargs):
-        return compiled(state.t().contiguous().t(), *args, **kwargs)
+        out = compiled(state.t().contiguous().t(), *args, **kwargs)
+        if bool_fields:
+            out = out._replace(**{name: getattr(out, name).bool() for name in bool_fields
+                                  if getattr(out, name) is not None})
+        return out
 
     return run
 
@@ -289,23 +304,5 @@ def compiled_transition(mode: str | None = None, dynamic: bool | None = None):
     (the non-finite action check stays a host check, so it runs as two graphs)."""
     from shiprl.envs import dynamics
 
-    return compile_column_major(dynamics.transition, mode=mode, dynamic=dynamic)
-
-
-@contextmanager
-def transition_replaced(fn):
-    """Within the block, the environment modules of shiprl that call
-    :func:`shiprl.envs.dynamics.transition` by its imported name call ``fn`` instead (for the
-    benchmark; an ``env.compile`` option belongs in the environment itself)."""
-    from shiprl.envs import dynamics
-
-    patched = [m for name, m in list(sys.modules.items())
-               if name.startswith("shiprl.envs.") and name != "shiprl.envs.dynamics"
-               and getattr(m, "transition", None) is dynamics.transition]
-    for module in patched:
-        module.transition = fn
-    try:
-        yield patched
-    finally:
-        for module in patched:
-            module.transition = dynamics.transition
+    return compile_column_major(dynamics.transition, ("gate_passed", "out_of_bounds"),
+                                mode=mode, dynamic=dynamic)

@@ -70,7 +70,7 @@ def make_env(cfg: DictConfig, params: ShipParams, reward: RewardParams,
     def one_env() -> ShipSteeringEnv:
         return ShipSteeringEnv(cfg.env.num_ships, init=cfg.env.init, params=params,
                                reward=reward, device=device, check_actions=False,
-                               compile=cfg.env.compile,
+                               compile_step=cfg.env.compile,
                                edge_fraction=cfg.env.edge_starts.fraction,
                                edge_width=cfg.env.edge_starts.width)
 
