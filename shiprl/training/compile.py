@@ -277,8 +277,8 @@ def compile_column_major(step: Callable, bool_fields: tuple[str, ...] = (),
     ``bool_fields`` names the boolean tensors of the step's result (a NamedTuple): the
     compiled code returns them as floats, turned back into bools outside it. torch.compile's
     CPU code stores bools slowly: the environment's whole step with its five flags ran at
-    3.8e7 ship-steps/s stored as bools and 1.2e8 stored as floats then converted (two
-    threads, a million ships; README, Speed)."""
+    2.1-3.8e7 ship-steps/s stored as bools and 0.84-1.2e8 stored as floats, then converted
+    (two threads, a million ships; README, Speed)."""
     inner = step
     if bool_fields:
         def step(*args, **kwargs):
