@@ -521,9 +521,22 @@ def test_the_slalom_trains_its_whole_budget():
     from shiprl.configs import compose_config
 
     assert compose_config(["task=slalom"]).trainer.early_stop.target_success is None
-    assert compose_config(["task=gate"]).trainer.early_stop.target_success == 0.97
+    assert compose_config(["task=gate", "algo=ddpg"]).trainer.early_stop.target_success == 0.97
     assert compose_config(["task=slalom", "trainer.early_stop.target_success=0.97"]
                           ).trainer.early_stop.target_success == 0.97
+
+
+def test_naf_from_random_starts_trains_its_whole_budget_and_only_it():
+    from shiprl.configs import compose_config
+
+    def target(*overrides):
+        return compose_config(list(overrides)).trainer.early_stop.target_success
+
+    assert target() is None  # NAF, random starts: conf/algo_init/naf_random.yaml
+    assert target("init=fixed") == 1.0  # the fixed start still stops at its first pass
+    for algo in ("ddpg", "td3", "sac"):
+        assert target(f"algo={algo}") == 0.97
+    assert target("trainer.early_stop.target_success=0.97") == 0.97  # the command line wins
 
 
 def test_the_learner_task_settings_leave_the_other_learners_alone():
