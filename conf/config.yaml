@@ -118,7 +118,7 @@ hydra:
       algo: ddpg, naf, sac, td3            the learner (conf/algo/)
       init: fixed, random                  the start states (conf/init/)
       algo_task: naf_current, naf_slalom   a learner's settings for one task, loaded by itself
-      algo_init: naf_fixed                 a learner's settings for one kind of start, loaded by itself
+      algo_init: naf_fixed, naf_random     a learner's settings for one kind of start, loaded by itself
       optimizer: adam, adamw, ...          TorchRL's registered optimizer configs
       logger: csv, tensorboard, wandb, ... TorchRL's loggers (the package must be installed)
       hydra/launcher: basic, joblib        run sweep jobs one by one or in parallel
