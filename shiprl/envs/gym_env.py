@@ -24,16 +24,16 @@ import torch
 from gymnasium import spaces
 
 from shiprl.envs.dynamics import ShipParams
-from shiprl.envs.rewards import RewardParams, step_reward
+from shiprl.envs.rewards import RewardParams
 from shiprl.envs.ship_env import (
     INITS,
     ShipSteeringEnv,
     check_edge_starts,
     draw_starts,
+    ship_step,
     validated_starts,
 )
 from shiprl.envs.task import (
-    course_step,
     observe,
     sample_courses,
     sample_currents,
@@ -42,7 +42,8 @@ from shiprl.envs.task import (
 
 
 class ShipSteeringGymEnv(gym.Env):
-    """One ship, stepped by :func:`shiprl.envs.dynamics.transition` in float32."""
+    """One ship, stepped by :func:`shiprl.envs.ship_env.ship_step` (the TorchRL environment's
+    step: the dynamics, reward and done flags) in float32."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
@@ -151,20 +152,18 @@ class ShipSteeringGymEnv(gym.Env):
 
     def step(self, action):
         action = torch.as_tensor(np.asarray(action, dtype=np.float32).reshape(1, 1))
-        stepped = course_step(self._state, action, self.params, self._current, self._course,
-                              self._passed, shaped=self.reward_params.shaped)
-        result = stepped.result
-        reward = float(step_reward(result, self.reward_params)[0])
-        self._state = result.next_state
-        self._ground = result.ground_velocity
-        self._passed = stepped.target
-        self._steps += 1
+        # the TorchRL environment's own step: reward, done flags and time limit in one place
+        stepped = ship_step(self._state, action, torch.tensor([[self._steps]]), self.params,
+                            self.reward_params, self._current, self._course, self._passed)
+        self._state = stepped.next_state
+        self._ground = stepped.ground_velocity
+        if stepped.gates_passed is not None:
+            self._passed = stepped.gates_passed.squeeze(-1)
+        self._steps = int(stepped.step_count[0, 0])
         self._path.append(tuple(self._state[0, :2].tolist()))
-        success = bool(stepped.success[0])
-        out = bool(stepped.out_of_bounds[0])
-        terminated = success or out
-        truncated = (not terminated) and self._steps >= self.params.episode_steps
-        return self._observation(), reward, terminated, truncated, self._info(success, out)
+        success, out = bool(stepped.success[0, 0]), bool(stepped.out_of_bounds[0, 0])
+        return (self._observation(), float(stepped.reward[0, 0]), bool(stepped.terminated[0, 0]),
+                bool(stepped.truncated[0, 0]), self._info(success, out))
 
     def render(self):
         if self.render_mode != "rgb_array":
