@@ -170,6 +170,7 @@ class NAFConfig(AlgoConfig):
     mu_bound: float | None = None
     mu_bound_coef: float = 1.0
     clip_grad_norm: float | None = 1.0
+    fused_loss: bool = True
 
 
 @dataclass

@@ -10,7 +10,12 @@ import torch
 from torchrl.objectives import SoftUpdate
 
 from shiprl.algorithms import ALGORITHMS
-from shiprl.algorithms.fused import FusedDDPGLosses, FusedSACLosses, FusedTD3Losses
+from shiprl.algorithms.fused import (
+    FusedDDPGLosses,
+    FusedNAFLosses,
+    FusedSACLosses,
+    FusedTD3Losses,
+)
 from shiprl.configs import compose_config
 from shiprl.envs import ShipSteeringEnv
 from shiprl.training.compile import CompileOptions, ForeachSoftUpdate, UpdateStep, adam_kind
@@ -117,12 +122,60 @@ def test_fused_sac_losses_bootstrap_only_non_terminal_states():
                 q = learner.critic_net(batch["observation"], batch["action"]).squeeze(-1)
             expected = expected + (q - reward).pow(2).mean()
     torch.testing.assert_close(fused["loss_qvalue"].detach(), expected, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("task", ["gate", "current", "slalom"])
+def test_fused_naf_losses_are_naf_loss_bit_for_bit(task):
+    """The same values and gradients as NAFLoss exactly (not within a tolerance), with the
+    mu bound active, terminal and non-terminal next states, actions away from mu and targets
+    that differ from the parameters: so a NAF run is the run NAFLoss would have made."""
+    cfg = compose_config(["algo=naf", f"task={task}", "algo.mu_bound=1e-6"])
+    params = ship_params(cfg)
+    torch.manual_seed(0)
+    learner = ALGORITHMS["naf"](cfg.algo, cfg.exploration, params)
+    env = ShipSteeringEnv(num_ships=64, init="random", params=params, seed=0)
+    batch = env.rollout(4, break_when_any_done=False).reshape(-1)
+    batch["action"] = (torch.rand_like(batch["action"]) - 0.5) * params.max_rate
+    batch[("next", "terminated")][:100] = True
+    with torch.no_grad():
+        for target in learner.loss.target_q_network_params.values(True, True):
+            target.add_(0.01 * torch.randn_like(target))
+    weights = _params(learner)
+    reference = learner.loss(batch.clone())
+    sum(v for k, v in reference.items() if k.startswith("loss")).backward()
+    expected = [p.grad.clone() for p in weights]
+    for p in weights:
+        p.grad = None
+    fused = learner.compute_losses(batch.clone())
+    assert type(learner._fused) is FusedNAFLosses
+    sum(v for k, v in fused.items() if k.startswith("loss")).backward()
+    assert set(fused.keys()) == set(reference.keys())
+    assert float(reference["loss_mu_bound"]) > 0
+    for key in reference.keys():
+        assert torch.equal(fused[key], reference[key]), key
+    for p, grad in zip(weights, expected, strict=True):
+        assert torch.equal(p.grad, grad)
+
+
+def test_fused_naf_target_is_the_reward_at_terminal_states():
+    """y = r where the next state is terminal, r + gamma V'(s') elsewhere, V' from the
+    target parameters (computed here with NAFNetwork itself)."""
     _, learner, batch = _setup("naf")
-    learner.compute_losses(batch)
-    assert learner.__dict__.get("_fused") is None
+    batch[("next", "terminated")][:128] = True
+    with torch.no_grad():
+        for target in learner.loss.target_q_network_params.values(True, True):
+            target.mul_(2.0)
+    fused = learner.compute_losses(batch.clone())
+    reward = batch[("next", "reward")].squeeze(-1)
+    with torch.no_grad(), learner.loss.target_q_network_params.to_module(
+            learner.loss.q_network):
+        next_value = learner.net.heads(batch[("next", "observation")])[0].squeeze(-1)
+    expected = torch.cat((reward[:128], reward[128:] + 0.99 * next_value[128:]))
+    assert float(next_value.abs().max()) > 0
+    torch.testing.assert_close(fused["target_value"], expected.mean())
 
 
-@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
+@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac", "naf"])
 def test_fused_loss_false_keeps_the_torchrl_loss(algo):
     cfg = compose_config([f"algo={algo}", "algo.fused_loss=false"])
     learner = ALGORITHMS[algo](cfg.algo, cfg.exploration, ship_params(cfg))

@@ -7,6 +7,7 @@ tau: 0.001                   # soft target update rate
 features: gate               # network input: "gate" (normalised state + bearing and distance to the gate) or "state"
 noise: ou                    # exploration noise: ou (the paper's) | gaussian | none (see the exploration section)
 prior: none                  # none | pursuit | cog_pursuit: learn a correction added to that baseline's action (residual learning; shiprl/training/residual.py)
+fused_loss: true             # NAFLoss's values and gradients bit for bit, without its tensordict work (shiprl.algorithms.fused); false: NAFLoss as it is
 clip_grad_norm: 1.0          # gradient-norm clipping, guards against P blowing up (null = none)
 hidden: [200, 200]           # hidden layers (ReLU) shared by the V, mu and L heads
 lr: 1.0e-3                   # learning rate (Adam)

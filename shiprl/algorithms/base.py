@@ -25,6 +25,8 @@ from torchrl.objectives import LossModule
 
 from shiprl.envs.dynamics import ShipParams
 
+_UNSET = object()  # compute_losses: the fused losses not built yet
+
 
 def rate_spec(params: ShipParams) -> Bounded:
     """The action spec of one ship: the desired turning rate in [-max_rate, max_rate]."""
@@ -122,8 +124,22 @@ class Algorithm(ABC):
         """Whether the soft target update follows optimisation step ``optim_step``."""
         return True
 
+    def _make_fused(self):
+        """The learner's fused losses (:mod:`shiprl.algorithms.fused`: a callable batch ->
+        the loss module's TensorDict, the same values and gradients with less work), or None
+        where its loss or networks are of a kind they do not cover. Default: None."""
+        return None
+
     def compute_losses(self, batch: TensorDictBase) -> TensorDictBase:
-        return self.loss(batch)
+        """The losses of a replay batch: the fused losses where the learner has them and
+        ``algo.fused_loss`` is true (also when the key is absent), else the TorchRL loss
+        module's. Built at the first call, after any checkpoint was loaded into the
+        parameters they read in place."""
+        fused = self.__dict__.get("_fused", _UNSET)
+        if fused is _UNSET:
+            fused = self._make_fused() if self.cfg.get("fused_loss", True) else None
+            self._fused = fused
+        return self.loss(batch) if fused is None else fused(batch)
 
     @classmethod
     def check_config(cls, algo: DictConfig, check) -> None:

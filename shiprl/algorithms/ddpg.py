@@ -11,8 +11,6 @@ from shiprl.algorithms.fused import PREACTIVATION, fused_ddpg_losses
 from shiprl.models import DDPGActor, DDPGCritic
 from shiprl.objectives.saturation import saturation_penalty
 
-_UNSET = object()
-
 
 class DDPG(Algorithm):
     """Actor 2 x 200 (tanh), critic 400 then 300 with the action at the second layer; one
@@ -43,10 +41,15 @@ class DDPG(Algorithm):
     def _make_loss(self):
         return DDPGLoss(self.policy, self._critic(), delay_actor=True, delay_value=True)
 
+    def _make_fused(self):
+        if self.fuse is None:
+            return None
+        return self.fuse(self.loss, getattr(self, "actor_net", None),
+                         getattr(self, "critic_net", None), self.cfg.gamma)
+
     def compute_losses(self, batch):
-        """The loss module's losses; by default (``algo.fused_loss``, true when absent)
-        computed by :mod:`shiprl.algorithms.fused` (DDPG's and TD3's), which shares the
-        critic's work between the losses (same values and gradients). SAC uses its loss.
+        """The losses (:meth:`Algorithm.compute_losses`; DDPG's, TD3's and SAC's fused ones
+        share the critic's work between the losses).
 
         With ``algo.actor_bound``, ``loss_actor_bound`` is added: the mean squared excess of
         |the actor's pre-tanh output| over the bound, times ``algo.actor_bound_coef``. A
@@ -54,14 +57,7 @@ class DDPG(Algorithm):
         whose output sits at the rate bound stops learning there; the term keeps the
         pre-activation where the gradient lives (tanh(3) = 0.995). It is an actor term: TD3
         applies it on its delayed actor steps only."""
-        fused = self.__dict__.get("_fused", _UNSET)
-        if fused is _UNSET:
-            fused = None
-            if self.fuse is not None and self.cfg.get("fused_loss", True):
-                fused = self.fuse(self.loss, getattr(self, "actor_net", None),
-                                  getattr(self, "critic_net", None), self.cfg.gamma)
-            self._fused = fused
-        losses = self.loss(batch) if fused is None else fused(batch)
+        losses = super().compute_losses(batch)
         preact = losses.pop(PREACTIVATION, None)  # the fused losses' actor pass gives it
         bound = self.cfg.get("actor_bound")
         if bound is not None:

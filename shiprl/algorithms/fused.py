@@ -23,6 +23,12 @@ rank-one term on the critics' shared state part again; the tanh-Gaussian's sampl
 probability are ``TanhNormal``'s (the same pre-tanh value scored, the same noise drawn in the
 same order), so a seeded step gives the same values.
 
+:class:`FusedNAFLosses` does it for :class:`shiprl.objectives.NAFLoss`: the same operations on
+the network's tensors, without the tensordict wrapping, the swapping of the parameters into
+the module (``to_module``, twice a step) and the target pass's unused mu and L heads (V' needs
+only the value head). The values and gradients are ``NAFLoss``'s exactly, not only up to
+rounding (a test checks them bit for bit), so a NAF run is the run it was.
+
 The parameters are the loss module's own tensors (the optimiser's parameters and the soft
 update's targets), read once; nothing is copied.
 """
@@ -36,10 +42,19 @@ from tensordict import TensorDict, TensorDictBase
 from torch.nn import functional as F
 from torchrl.modules.distributions.utils import safetanh_noeps
 
-from shiprl.models import DDPGActor, DDPGCritic, GaussianActor
+from shiprl.models import (
+    DDPGActor,
+    DDPGCritic,
+    GaussianActor,
+    NAFNetwork,
+    NAFQValue,
+    advantage_quadratic,
+)
+from shiprl.objectives.saturation import saturation_penalty
 
-__all__ = ["PREACTIVATION", "FusedDDPGLosses", "FusedSACLosses", "FusedTD3Losses",
-           "fused_ddpg_losses", "fused_sac_losses", "fused_td3_losses"]
+__all__ = ["PREACTIVATION", "FusedDDPGLosses", "FusedNAFLosses", "FusedSACLosses",
+           "FusedTD3Losses", "fused_ddpg_losses", "fused_naf_losses", "fused_sac_losses",
+           "fused_td3_losses"]
 
 ACTOR_KEYS = ("body.0.weight", "body.0.bias", "body.2.weight", "body.2.bias", "head.weight",
               "head.bias")
@@ -331,3 +346,89 @@ def fused_sac_losses(loss, actor, critic, gamma: float) -> FusedSACLosses | None
             or (kwargs.get("low"), kwargs.get("high")) != (-actor.max_rate, actor.max_rate)):
         return None
     return FusedSACLosses(loss, actor, critic, gamma)
+
+
+class FusedNAFLosses:
+    """``losses(batch)`` -> the TensorDict ``NAFLoss`` returns (``loss_value``, with
+    ``mu_bound`` also ``loss_mu_bound``, and the means ``pred_value``, ``target_value``,
+    ``state_value``, ``td_error``; the priority ``NAFLoss`` writes into the batch is left out:
+    the replay is uniform).
+
+    Args:
+        loss: the learner's ``NAFLoss`` (its parameters and targets are used in place).
+        net: the :class:`shiprl.models.NAFNetwork` inside it.
+    """
+
+    HEADS = ("value_head", "mu_head", "log_diag_head")
+
+    def __init__(self, loss, net: NAFNetwork):
+        self.features = net.features
+        self.max_rate, self.log_diag_clamp = float(net.max_rate), float(net.log_diag_clamp)
+        self.gamma = loss.value_estimator.gamma  # the estimator's own (a float32 tensor)
+        self.mu_bound, self.mu_bound_coef = loss.mu_bound, loss.mu_bound_coef
+        names = [f"body.{i}.{kind}" for i, layer in enumerate(net.body)
+                 if isinstance(layer, torch.nn.Linear) for kind in ("weight", "bias")]
+        names += [f"{head}.{kind}" for head in self.HEADS for kind in ("weight", "bias")]
+        prefix = ("module", "net")
+        self.params = _tensors(loss.q_network_params, names, prefix)
+        self.target = _tensors(loss.target_q_network_params, names, prefix)
+        self.layers = len(names) // 2 - len(self.HEADS)  # the body's linear layers
+
+    def _body(self, state: torch.Tensor, w: list[torch.Tensor]) -> torch.Tensor:
+        h = self.features(state)
+        for i in range(self.layers):
+            h = torch.relu(F.linear(h, w[2 * i], w[2 * i + 1]))
+        return h
+
+    def _head(self, h: torch.Tensor, w: list[torch.Tensor], head: int) -> torch.Tensor:
+        at = 2 * (self.layers + head)
+        return F.linear(h, w[at], w[at + 1])
+
+    def __call__(self, batch: TensorDictBase) -> TensorDict:
+        state, action, reward, terminated = _transitions(batch)
+        with torch.no_grad():  # y = r + gamma (1 - terminated) V'(s'), TorchRL's TD(0) form
+            next_value = self._head(self._body(batch.get(("next", "observation")),
+                                               self.target), self.target, 0)
+            not_terminated = (~terminated).int()
+            target = (reward + self.gamma * not_terminated * next_value).squeeze(-1)
+        h = self._body(state, self.params)
+        # the heads in NAFNetwork.raw_heads' order: the gradients reaching h are summed in
+        # the same order, so they match bit for bit
+        log_diag = self._head(h, self.params, 2).clamp(-self.log_diag_clamp,
+                                                       self.log_diag_clamp)
+        value, mu_preact = self._head(h, self.params, 0), self._head(h, self.params, 1)
+        lower = torch.exp(log_diag).unsqueeze(-1)
+        q = value - 0.5 * advantage_quadratic(action / self.max_rate - torch.tanh(mu_preact),
+                                              lower)
+        pred = q.squeeze(-1)
+        loss = F.mse_loss(pred, target, reduction="none").mean()
+        td_error = (pred - target).detach().pow(2)
+        extra = {}
+        if self.mu_bound is not None:
+            extra["loss_mu_bound"] = saturation_penalty(mu_preact, self.mu_bound,
+                                                        self.mu_bound_coef)
+        return TensorDict(
+            {**extra, "loss_value": loss, "pred_value": pred.detach().mean(),
+             "target_value": target.mean(), "state_value": value.detach().mean(),
+             "td_error": td_error.mean()},
+            batch_size=[],
+        )
+
+
+def fused_naf_losses(loss, net) -> FusedNAFLosses | None:
+    """The fused losses of a :class:`shiprl.objectives.NAFLoss` (squared error, mean
+    reduction, target parameters, TD(0)) on a :class:`shiprl.models.NAFNetwork`, or None
+    (then ``NAFLoss`` itself computes the losses)."""
+    from torchrl.objectives.value import TD0Estimator
+
+    from shiprl.objectives import NAFLoss
+
+    if type(loss) is not NAFLoss or type(net) is not NAFNetwork:
+        return None
+    module = loss.q_network.module
+    if type(module) is not NAFQValue or module.net is not net:
+        return None
+    if (loss.loss_function != "l2" or loss.reduction != "mean" or not loss.delay_value
+            or type(loss.value_estimator) is not TD0Estimator):
+        return None
+    return FusedNAFLosses(loss, net)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from tensordict.nn import TensorDictModule
 
 from shiprl.algorithms.base import Algorithm
+from shiprl.algorithms.fused import fused_naf_losses
 from shiprl.models import NAFNetwork, NAFPolicy, NAFQValue
 from shiprl.objectives import NAFLoss
 
@@ -28,6 +29,9 @@ class NAF(Algorithm):
             NAFQValue(self.net), in_keys=["observation", "action"],
             out_keys=["state_action_value", "state_value", "loc", "loc_preact"])
         return NAFLoss(q_net, mu_bound=self.cfg.mu_bound, mu_bound_coef=self.cfg.mu_bound_coef)
+
+    def _make_fused(self):
+        return fused_naf_losses(self.loss, self.net)
 
     def param_groups(self):
         return [{"params": list(self.loss.q_network_params.values(True, True)),

@@ -511,6 +511,8 @@ def optim_section(args: argparse.Namespace) -> None:
         "TD3 (pipeline)": pipeline_update_runner("td3", steps),
         "SB3 TD3": sb3_update_runner("td3", steps),
         "NAF (pipeline)": pipeline_update_runner("naf", steps),
+        "NAF (NAFLoss)": pipeline_update_runner(
+            "naf", steps, overrides=("optimizer.fused=true", "algo.fused_loss=false")),
         "SAC (pipeline)": pipeline_update_runner("sac", steps),
         "SAC (TorchRL's SACLoss)": pipeline_update_runner(
             "sac", steps, overrides=("optimizer.fused=true", "algo.fused_loss=false")),
@@ -544,6 +546,7 @@ def optim_section(args: argparse.Namespace) -> None:
     for name, base in (("DDPG pipeline / SB3 DDPG", "SB3 DDPG"),
                        ("DDPG pipeline / before", "DDPG (before)"),
                        ("TD3 pipeline / SB3 TD3", "SB3 TD3"),
+                       ("NAF pipeline / NAFLoss", "NAF (NAFLoss)"),
                        ("SAC pipeline / SB3 SAC", "SB3 SAC")):
         rows.append([name] + ["-" if base not in present else
                               f"{table[t][name.split()[0] + ' (pipeline)'] / table[t][base]:.2f}"
