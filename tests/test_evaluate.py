@@ -50,6 +50,71 @@ def test_outcomes_on_hand_built_cases():
     assert summary["mean_steps_to_gate"] == summary["p95_steps_to_gate"] == 34
 
 
+def _env_step_episodes(controller, starts, params, reward, seed):
+    """Per-ship outcome, steps, return, final gate count and path of the same episodes,
+    stepped through ``ShipSteeringEnv.step`` one step at a time, each ship asked while it
+    sails (the loop the rollout replaces)."""
+    from shiprl.envs.ship_env import ShipSteeringEnv
+
+    m = len(starts)
+    env = ShipSteeringEnv(num_ships=m, params=params, reward=reward, seed=seed)
+    td = env.reset_to(starts)
+    active = torch.ones(m, dtype=torch.bool)
+    outcome, steps = ["timed_out"] * m, [0] * m
+    returns = [0.0] * m
+    gates = [0] * m
+    paths = [[td["observation"][i, :2].tolist()] for i in range(m)]
+    while bool(active.any()):
+        action = torch.zeros(m, 1)
+        action[active] = controller(td["observation"][active]).reshape(-1, 1)
+        td["action"] = action
+        nxt = env.step(td)["next"]
+        for i in torch.nonzero(active).flatten().tolist():
+            steps[i] += 1
+            returns[i] += float(nxt["reward"][i])
+            paths[i].append(nxt["observation"][i, :2].tolist())
+            if params.has_course:
+                gates[i] = int(nxt["gates_passed"][i])
+            if bool(nxt["success"][i]):
+                outcome[i] = "passed"
+            elif bool(nxt["out_of_bounds"][i]):
+                outcome[i] = "out_of_bounds"
+        active &= ~nxt["done"].squeeze(-1)
+        td = nxt.exclude("reward", "done", "terminated", "truncated")
+    return outcome, steps, returns, gates, paths
+
+
+@pytest.mark.parametrize("task", ["gate", "current", "slalom"])
+def test_rollout_gives_the_episodes_of_env_step(task):
+    """The rollout's ship_step loop gives what stepping the TorchRL environment gives, ship
+    by ship: the outcome, the steps, the return (to float64 rounding of its sum), the path
+    point for point and the gates passed, with ships finishing at different steps."""
+    from shiprl.configs import compose_config
+    from shiprl.envs.ship_env import sample_starts
+    from shiprl.evaluation.baselines import make_baseline
+    from shiprl.evaluation.rollout import rollout
+    from shiprl.validation import reward_params, ship_params
+
+    cfg = compose_config([f"task={task}", "env.params.max_steps=700"])
+    params, reward = ship_params(cfg), reward_params(cfg)
+    starts = sample_starts(24, "random", params, torch.Generator().manual_seed(5))
+    # within 400 m of the (first) gate's centre, so that most finish within the time limit
+    centre = torch.tensor([300.0, 200.0] if task == "slalom" else [900.0, 900.0])
+    starts[:, :2] = (centre - 200.0 + 0.4 * starts[:, :2]).clamp(0.0, 1000.0)
+    controller = make_baseline("cog_pursuit" if task == "current" else "pursuit", params)
+    result = rollout(controller, starts, params, reward, record_paths=True, seed=3)
+    outcome, steps, returns, gates, paths = _env_step_episodes(controller, starts, params,
+                                                               reward, seed=3)
+    assert result.outcome.tolist() == outcome
+    assert "passed" in outcome and len(set(steps)) > 10  # ships finish at different steps
+    assert result.steps.tolist() == steps
+    np.testing.assert_allclose(result.returns, returns, rtol=1e-12)
+    for mine, theirs in zip(result.paths, paths, strict=True):
+        np.testing.assert_array_equal(mine, np.array(theirs, dtype=np.float32))
+    if params.has_course:
+        assert result.gates_passed.tolist() == gates
+
+
 def test_steps_compared_on_the_starts_both_pass_only():
     from shiprl.evaluation.rollout import RolloutResult, steps_on_common_successes
 

@@ -19,7 +19,8 @@ from scipy import stats
 
 from shiprl.envs.dynamics import ShipParams
 from shiprl.envs.rewards import RewardParams
-from shiprl.envs.ship_env import ShipSteeringEnv
+from shiprl.envs.ship_env import ShipSteeringEnv, ship_step
+from shiprl.envs.task import observe
 
 PASSED, OUT_OF_BOUNDS, TIMED_OUT = "passed", "out_of_bounds", "timed_out"
 OUTCOMES = (PASSED, OUT_OF_BOUNDS, TIMED_OUT)
@@ -54,27 +55,39 @@ def rollout(
     """Roll ``controller`` from every start state until each ship passes (the last gate),
     leaves or times out. ``seed`` seeds what the environment draws (currents not given,
     random courses); ``device`` is where the ships are simulated and the controller is fed
-    (the results come back as NumPy arrays)."""
+    (the results come back as NumPy arrays).
+
+    The environment draws and checks the starts (``reset_to``); the steps are then
+    :func:`shiprl.envs.ship_env.ship_step`, the environment's own per-ship step, on plain
+    tensors: the values ``env.step`` gives, bit for bit, without building a tensordict per
+    step. Only ships still sailing ask the controller (a network's cost scales with the
+    batch; finished ships would otherwise pay for the slowest one); the others sail on with
+    a zero turning rate, uncounted. They stay in the batch because the vectorised kernels of
+    sin, exp or atan2 may round an element differently in a batch of another size: with
+    the batch fixed, every result is the environment's exactly."""
     params = params or ShipParams()
+    reward = reward or RewardParams()
     device = torch.device(device)
     starts = torch.as_tensor(starts, dtype=torch.float32, device=device)
     starts = starts.reshape(-1, starts.shape[-1] if starts.dim() > 1 else 4)
     m = starts.shape[0]
     env = ShipSteeringEnv(num_ships=m, params=params, reward=reward, seed=seed, device=device)
     td = env.reset_to(starts)
+    obs = td["observation"]
+    state, step_count = obs[:, :4], td["step_count"]
+    current, course = td.get("current", None), td.get("course", None)
+    ground = obs[:, 4:6] if params.has_current else None
+    target = td["gates_passed"].squeeze(-1) if params.has_course else None
     if params.has_current:
-        starts = torch.cat((starts[:, :4], td["current"]), -1)
+        starts = torch.cat((starts[:, :4], current), -1)
     active = torch.ones(m, dtype=torch.bool, device=device)
     steps = torch.zeros(m, dtype=torch.int64, device=device)
     returns = torch.zeros(m, dtype=torch.float64, device=device)
     outcome = np.full(m, TIMED_OUT, dtype=object)
     path_steps = [starts[:, :2].clone()] if record_paths else None
-    gates_passed = td.get("gates_passed", None)
-    while bool(active.any()):
-        # Only ships still sailing ask the controller (a network's cost scales with the batch;
-        # finished ships would otherwise pay for the slowest one); the others get 0.
-        obs = td["observation"]
-        if bool(active.all()):
+    all_active = True
+    while all_active or bool(active.any()):
+        if all_active:
             action = torch.as_tensor(controller(obs), dtype=torch.float32,
                                      device=device).reshape(m, 1)
         else:
@@ -82,31 +95,27 @@ def rollout(
             picked = torch.as_tensor(controller(obs[active]), dtype=torch.float32,
                                      device=device)
             action[active] = picked.reshape(-1, 1)
-        td["action"] = action
-        td = env.step(td)
-        nxt = td["next"]
+        out = ship_step(state, action, step_count, params, reward, current, course, target)
         steps += active
-        returns += torch.where(active, nxt["reward"].squeeze(-1).double(), 0.0)
-        passed = nxt["success"].squeeze(-1) & active
-        left = nxt["out_of_bounds"].squeeze(-1) & active
-        outcome[passed.cpu().numpy()] = PASSED
-        outcome[left.cpu().numpy()] = OUT_OF_BOUNDS
+        returns += torch.where(active, out.reward.squeeze(-1).double(), 0.0)
+        if target is not None:  # a finished ship keeps its count (it sails on, unasked)
+            target = torch.where(active, out.gates_passed.squeeze(-1), target)
+        done = out.done.squeeze(-1)
+        if bool(done.any()):
+            outcome[(out.success.squeeze(-1) & active).cpu().numpy()] = PASSED
+            outcome[(out.out_of_bounds.squeeze(-1) & active).cpu().numpy()] = OUT_OF_BOUNDS
+            active &= ~done
+            all_active = False
+        state, step_count, ground = out.next_state, out.step_count, out.ground_velocity
         if record_paths:
-            path_steps.append(nxt["observation"][:, :2].clone())
-        td = nxt.exclude("reward", "done", "terminated", "truncated")
-        if params.has_course:  # a finished ship keeps its count (it sails on, unasked)
-            td["gates_passed"] = torch.where(active.unsqueeze(-1), td["gates_passed"],
-                                             gates_passed)
-        gates_passed = td.get("gates_passed", None)
-        active &= ~nxt["done"].squeeze(-1)
+            path_steps.append(state[:, :2].clone())
+        obs = observe(state, params, ground, course, target)
     paths = None
     if record_paths:
         stacked = torch.stack(path_steps, 1).cpu().numpy()  # [M, T + 1, 2]
         paths = [stacked[i, : int(steps[i]) + 1] for i in range(m)]
-    gates = courses = None
-    if params.has_course:
-        gates = td["gates_passed"].squeeze(-1).cpu().numpy()
-        courses = td["course"].cpu().numpy()
+    gates = None if target is None else target.cpu().numpy()
+    courses = None if course is None else course.cpu().numpy()
     return RolloutResult(starts.cpu().numpy(), outcome.astype(str), steps.cpu().numpy(),
                          returns.cpu().numpy(), paths, gates, courses)
 
