@@ -14,8 +14,9 @@ import torch
 from torch import nn
 
 from shiprl.envs.dynamics import ShipParams
+from shiprl.evaluation.baselines import over_ground_heading
 
-FEATURES = ("state", "gate")
+FEATURES = ("state", "gate", "cog")
 
 
 class StateFeatures(nn.Module):
@@ -26,7 +27,10 @@ class StateFeatures(nn.Module):
     / V; with a course, the ends of the target gate and the next one scaled like (x, y).
     ``"gate"`` adds the heading error towards the (target) gate centre (as sin, cos) and the
     distance to it, which makes the task easier to learn from random starts; with a current
-    also the error of the ground track (the direction of (u, v)) towards it.
+    also the error of the ground track (the direction of (u, v)) towards it. ``"cog"`` is
+    ``"gate"`` and, with a current, the error of the heading the course-over-ground pursuit
+    steers (:func:`shiprl.evaluation.baselines.over_ground_heading`: the current estimated
+    and compensated), as sin, cos; without a current it is ``"gate"``.
     """
 
     def __init__(self, params: ShipParams, kind: str = "state"):
@@ -34,8 +38,10 @@ class StateFeatures(nn.Module):
         if kind not in FEATURES:
             raise ValueError(f"features={kind!r} is invalid: expected one of {FEATURES}")
         self.kind = kind
-        self.use_gate = kind == "gate"
+        self.use_gate = kind in ("gate", "cog")
         self.use_current = params.has_current
+        self.use_cog = kind == "cog" and params.has_current
+        self.dt = params.dt
         self.use_course = params.has_course
         self.half = params.field_size / 2
         self.max_rate = params.max_rate
@@ -43,7 +49,7 @@ class StateFeatures(nn.Module):
         self.gate_x, self.gate_y = params.gate_centre
         self.gates_at = 6 if self.use_current else 4  # where the gates start in the layout
         self.out_features = (5 + 2 * self.use_current + 8 * self.use_course
-                             + (3 + 2 * self.use_current) * self.use_gate)
+                             + (3 + 2 * self.use_current) * self.use_gate + 2 * self.use_cog)
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
         x, y, theta, rate = state[..., 0], state[..., 1], state[..., 2], state[..., 3]
@@ -71,6 +77,9 @@ class StateFeatures(nn.Module):
             if self.use_current:
                 track = bearing - torch.atan2(state[..., 4], state[..., 5])
                 feats += [torch.sin(track), torch.cos(track)]
+            if self.use_cog:
+                wanted = over_ground_heading(dx, dy, state, self.speed, self.dt) - theta
+                feats += [torch.sin(wanted), torch.cos(wanted)]
         return torch.stack(feats, -1)
 
 

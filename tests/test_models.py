@@ -10,6 +10,7 @@ from omegaconf import OmegaConf
 
 from shiprl.configs import DDPGConfig, NAFConfig, SACConfig, ShipRLConfig, TD3Config
 from shiprl.envs import ShipParams
+from shiprl.envs.dynamics import CurrentParams
 from shiprl.models import DDPGActor, DDPGCritic, NAFNetwork, NAFPolicy, StateFeatures
 from shiprl.training.export import export_policy
 from shiprl.training.trainer import make_learner
@@ -61,6 +62,25 @@ def test_features_are_normalised_and_continuous_across_the_heading_wrap(kind):
     a = feats(torch.tensor([[500.0, 500.0, math.pi - 1e-6, 0.0]]))
     b = feats(torch.tensor([[500.0, 500.0, -math.pi, 0.0]]))
     torch.testing.assert_close(a, b, atol=1e-5, rtol=0)
+
+
+def test_cog_features_add_the_compensated_heading_error_under_a_current():
+    """Gate due north of the ship, a 1 m/s current from the west, heading north: to track
+    north the ship must head west of north by asin(1 / V) (V = 3 m/s), so the new columns are
+    sin and cos of -asin(1/3); without a current "cog" is "gate" exactly."""
+    current = ShipParams(current=CurrentParams(max_speed=2.0))
+    state = torch.tensor([[900.0, 500.0, 0.0, 0.0, 1.0, 3.0]])  # ground velocity (1, 3)
+    cog, gate = StateFeatures(current, "cog"), StateFeatures(current, "gate")
+    out = cog(state)
+    assert out.shape[-1] == cog.out_features == gate.out_features + 2
+    torch.testing.assert_close(out[:, :-2], gate(state))
+    angle = -math.asin(1.0 / 3.0)
+    torch.testing.assert_close(out[0, -2:], torch.tensor([math.sin(angle), math.cos(angle)]))
+    paper = ShipParams()
+    torch.testing.assert_close(StateFeatures(paper, "cog")(state[:, :4]),
+                               StateFeatures(paper, "gate")(state[:, :4]))
+    scripted = torch.jit.script(NAFPolicy(NAFNetwork(current, features="cog")))
+    assert scripted(state).shape == (1, 1)
 
 
 def test_bad_feature_kind_is_refused():
