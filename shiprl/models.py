@@ -14,7 +14,7 @@ import torch
 from torch import nn
 
 from shiprl.envs.dynamics import ShipParams
-from shiprl.evaluation.baselines import over_ground_heading
+from shiprl.envs.task import over_ground_heading
 
 FEATURES = ("state", "gate", "cog")
 
@@ -29,7 +29,7 @@ class StateFeatures(nn.Module):
     distance to it, which makes the task easier to learn from random starts; with a current
     also the error of the ground track (the direction of (u, v)) towards it. ``"cog"`` is
     ``"gate"`` and, with a current, the error of the heading the course-over-ground pursuit
-    steers (:func:`shiprl.evaluation.baselines.over_ground_heading`: the current estimated
+    steers (:func:`shiprl.envs.task.over_ground_heading`: the current estimated
     and compensated), as sin, cos; without a current it is ``"gate"``.
     """
 

@@ -366,13 +366,13 @@ class FusedNAFLosses:
         self.max_rate, self.log_diag_clamp = float(net.max_rate), float(net.log_diag_clamp)
         self.gamma = loss.value_estimator.gamma  # the estimator's own (a float32 tensor)
         self.mu_bound, self.mu_bound_coef = loss.mu_bound, loss.mu_bound_coef
-        names = [f"body.{i}.{kind}" for i, layer in enumerate(net.body)
-                 if isinstance(layer, torch.nn.Linear) for kind in ("weight", "bias")]
+        body = [i for i, layer in enumerate(net.body) if isinstance(layer, torch.nn.Linear)]
+        self.layers = len(body)  # the body's linear layers, then the heads, in self.params
+        names = [f"body.{i}.{kind}" for i in body for kind in ("weight", "bias")]
         names += [f"{head}.{kind}" for head in self.HEADS for kind in ("weight", "bias")]
         prefix = ("module", "net")
         self.params = _tensors(loss.q_network_params, names, prefix)
         self.target = _tensors(loss.target_q_network_params, names, prefix)
-        self.layers = len(names) // 2 - len(self.HEADS)  # the body's linear layers
 
     def _body(self, state: torch.Tensor, w: list[torch.Tensor]) -> torch.Tensor:
         h = self.features(state)

@@ -121,6 +121,28 @@ def start_ground_velocity(state: torch.Tensor, current: torch.Tensor, params: Sh
     return ground_velocity(state[..., 2], current, params)
 
 
+def over_ground_heading(dx: torch.Tensor, dy: torch.Tensor, state: torch.Tensor, speed: float,
+                        dt: float) -> torch.Tensor:
+    """The heading whose ground track points along (dx, dy), the current compensated: the
+    current is estimated from the observed ground velocity (``state[..., 4:6]``) and the
+    heading of the last step (theta - dt * theta_dot), and the heading cancels its
+    cross-track part (as far as the ship's speed allows). Used by ``cog_pursuit``
+    (:mod:`shiprl.evaluation.baselines`) and by the networks' ``cog`` features."""
+    sailed = state[..., 2] - dt * state[..., 3]  # the heading of the last step
+    cx = state[..., 4] - speed * torch.sin(sailed)
+    cy = state[..., 5] - speed * torch.cos(sailed)
+    norm = torch.sqrt(dx * dx + dy * dy).clamp(min=1e-6)
+    ux, uy = dx / norm, dy / norm
+    along = cx * ux + cy * uy
+    px, py = cx - along * ux, cy - along * uy  # the cross-track part of the current
+    s = (torch.sqrt(px * px + py * py) / speed).clamp(max=1.0)
+    keep = torch.sqrt(1.0 - s * s)
+    scale = torch.where(s > 0, s / (torch.sqrt(px * px + py * py) + 1e-12),
+                        torch.zeros_like(s))
+    hx, hy = keep * ux - scale * px, keep * uy - scale * py
+    return torch.atan2(hx, hy)
+
+
 # ----------------------------------------------------------------------------- stepping
 class CourseStep(NamedTuple):
     """One step of the task: the physics' result and the course's bookkeeping, batched [n]."""
