@@ -181,6 +181,8 @@ class EvalConfig:
     test_starts: int = 1000
     test_seed: int = 12345
     target_success: float = 0.97
+    background: bool = True
+    background_batches: int = 3
 
 
 @dataclass

@@ -158,7 +158,7 @@ def validate_config(cfg: DictConfig) -> None:
                 "trajectory_stride"):
         _positive(cfg, f"trainer.{key}")
     _positive(cfg, "eval.every_frames", allow_zero=True)
-    for key in ("validation_starts", "test_starts"):
+    for key in ("validation_starts", "test_starts", "background_batches"):
         _positive(cfg, f"eval.{key}")
     _check(cfg.eval.validation_seed != cfg.eval.test_seed, "eval.validation_seed",
            cfg.eval.validation_seed, f"a seed other than eval.test_seed = {cfg.eval.test_seed} "

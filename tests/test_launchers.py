@@ -29,6 +29,7 @@ SWEEP = [
     "trainer.progress_bar=false",
     "trainer.figures=false",
     "threads=1",
+    "eval.background=false",  # no second process per job: its imports outweigh a tiny run
 ]
 ROOT = Path(__file__).resolve().parents[1]
 IPV4 = re.compile(r"\b(?:\d{1,3}\.){3}\d{1,3}\b")

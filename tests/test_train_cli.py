@@ -31,6 +31,9 @@ TINY = [
     "trainer.checkpoint_every_frames=256",
     "trainer.progress_bar=false",
     "trainer.updates_per_frame=0.25",
+    # validations in this process: a second one costs seconds of imports per run, which tiny
+    # runs never win back (tests/test_background.py runs the default)
+    "eval.background=false",
 ]
 RUN_FILES = [".hydra/config.yaml", "config.yaml", "episodes.csv", "evaluations.csv",
              "train_trajectories.npz", "policy.pt", "policy_last.pt", "summary.json",
@@ -166,6 +169,7 @@ BAD_VALUES = [
     ("env.edge_starts.width=0", "env.edge_starts.width=0.0 is invalid"),
     ("compile.cudagraphs=true", "compile.cudagraphs=true is invalid on device cpu"),
     ("compile.mode=fastest", "compile.mode='fastest' is invalid"),
+    ("eval.background_batches=0", "eval.background_batches=0 is invalid"),
 ]
 
 

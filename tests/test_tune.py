@@ -24,6 +24,7 @@ TRIAL = [
     "eval.test_starts=16",
     "trainer.progress_bar=false",
     "trainer.figures=false",
+    "eval.background=false",  # no second process per job: its imports outweigh a tiny run
 ]
 
 

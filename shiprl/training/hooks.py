@@ -7,6 +7,7 @@ metrics files without lost or repeated rows.
 
 from __future__ import annotations
 
+import copy
 import csv
 import math
 import time
@@ -171,13 +172,27 @@ class GreedyEvaluator(TrainerHookBase):
       wall time it took);
     - early stopping: when ``stop_at`` success is reached, or ``patience`` evaluations passed
       without a better one, it asks the trainer to stop and records ``stop_reason``.
+
+    With a ``worker`` (:class:`shiprl.training.background.RolloutWorker`, ``eval.background``)
+    the rollout of the validation at frame F runs in that process while training goes on,
+    and its result is taken, recorded and acted on (selection, early stop) once
+    ``lag_frames`` more frames were trained, or earlier when the next validation or the end
+    of training comes first: points fixed by the frames, so a run is the same every time and
+    its rows are those of validating in-process (wall times aside); an early stop comes
+    ``lag_frames`` later. The request in flight is checkpointed with the weights it rolls,
+    and a resumed run sends it again.
     """
 
     def __init__(self, policy, starts: torch.Tensor, params, reward, run_dir: Path,
                  every_frames: int, recorder: EpisodeRecorder, clock: RunClock,
                  target: float = 0.97, stop_at: float | None = None,
-                 patience: int | None = None, seed: int = 0, device="cpu"):
+                 patience: int | None = None, seed: int = 0, device="cpu",
+                 lag_frames: int = 0):
         self.policy, self.starts, self.params, self.reward = policy, starts, params, reward
+        self.lag_frames = lag_frames
+        self.worker = None  # set by start_worker (eval.background)
+        # the validation whose rollout runs in the worker: frames, episodes, due, weights
+        self.pending: dict | None = None
         self.seed = seed  # what the validation episodes draw (random courses)
         self.device = device  # where the validation ships sail (the policy's device)
         self.every_frames = every_frames
@@ -200,16 +215,72 @@ class GreedyEvaluator(TrainerHookBase):
 
     def __call__(self, batch=None) -> None:
         frames = self.trainer.collected_frames
-        if self.every_frames and frames - self.last_frames >= self.every_frames:
-            self.evaluate(frames)
-            if self.stop_reason is not None:
-                self.trainer.request_stop(self.stop_reason)
+        due = self.every_frames and frames - self.last_frames >= self.every_frames
+        if self.pending is not None and (frames >= self.pending["due"] or due):
+            self.take_pending()
+        if due and self.stop_reason is None:
+            if self.worker is not None:
+                self._submit(frames)
+            else:
+                self.evaluate(frames)
+        if self.stop_reason is not None:
+            self.trainer.request_stop(self.stop_reason)
 
+    # ------------------------------------------------------------ background validation
+    def start_worker(self, threads: int) -> None:
+        """Validate in a :class:`~shiprl.training.background.RolloutWorker` from now on (and
+        send it the request a resumed checkpoint holds)."""
+        from shiprl.training.background import RolloutWorker
+
+        if self.worker is None:
+            self.worker = RolloutWorker(self.policy, self.params, self.reward, self.device,
+                                        threads)
+        if self.pending is not None and not self.worker.busy:
+            self.worker.submit(self.pending["state"], self.starts, self.seed)
+
+    def close_worker(self) -> None:
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None
+
+    def _submit(self, frames: int) -> None:
+        self.last_frames = frames
+        state = {k: v.detach().clone() for k, v in self.policy.state_dict().items()}
+        self.pending = {"frames": frames, "episodes": self.recorder.episodes,
+                        "due": frames + self.lag_frames, "state": state}
+        self.worker.submit(state, self.starts, self.seed)
+
+    def take_pending(self) -> None:
+        """Record the validation in flight (waiting for its rollout), if there is one; without
+        a worker (a resume with ``eval.background=false``) it is rolled here."""
+        pending = self.pending
+        if pending is None:
+            return
+        if self.worker is not None and self.worker.busy:
+            result = self.worker.result()
+        else:
+            policy = copy.deepcopy(self.policy)
+            policy.load_state_dict(pending["state"])
+            result = rollout(policy, self.starts, self.params, self.reward, seed=self.seed,
+                             device=self.device)
+        self.pending = None
+        self._record(pending["frames"], pending["episodes"], summarize(result),
+                     pending["state"])
+
+    # ------------------------------------------------------------ validation
     def evaluate(self, frames: int) -> dict:
+        """Validate the policy now, in this process, and record it."""
+        self.take_pending()
         self.last_frames = frames
         summary = summarize(rollout(self.policy, self.starts, self.params, self.reward,
                                     seed=self.seed, device=self.device))
-        episodes, wall = self.recorder.episodes, self.clock.elapsed()
+        self._record(frames, self.recorder.episodes, summary, None)
+        return summary
+
+    def _record(self, frames: int, episodes: int, summary: dict, state: dict | None) -> None:
+        """One validation's row, selection and early stop; ``state``: the weights it rolled
+        (None: the policy's own, now)."""
+        wall = self.clock.elapsed()
         self.table.append([[frames, episodes, wall] + [summary[k] for k in EVAL_COLUMNS[3:]]])
         self.rows += 1
         success = summary["success_rate"]
@@ -219,8 +290,8 @@ class GreedyEvaluator(TrainerHookBase):
             self.best = {"evaluation": self.rows, "frames": frames, "episode": episodes,
                          "wall_time_s": wall, "success_rate": success,
                          "mean_steps_to_gate": summary["mean_steps_to_gate"]}
-            self.best_state = {k: v.detach().clone() for k, v in
-                               self.policy.state_dict().items()}
+            self.best_state = state if state is not None else {
+                k: v.detach().clone() for k, v in self.policy.state_dict().items()}
             self.since_best = 0
         else:
             self.since_best += 1
@@ -234,19 +305,19 @@ class GreedyEvaluator(TrainerHookBase):
             self.trainer._log(**{f"eval/{k}": summary[k] for k in EVAL_COLUMNS[3:]
                                  if not math.isnan(summary[k])})
             self.trainer._log(log_pbar=True, eval_success=success)
-        return summary
 
     def state_dict(self) -> dict:
         return {"rows": self.rows, "last_frames": self.last_frames,
                 "first_target": dict(self.first_target), "best": self.best,
                 "best_state": self.best_state, "since_best": self.since_best,
-                "stop_reason": self.stop_reason}
+                "stop_reason": self.stop_reason, "pending": self.pending}
 
     def load_state_dict(self, state: dict) -> None:
         self.rows, self.last_frames = int(state["rows"]), int(state["last_frames"])
         self.first_target = dict(state["first_target"])
         self.best, self.best_state = state["best"], state["best_state"]
         self.since_best, self.stop_reason = int(state["since_best"]), state["stop_reason"]
+        self.pending = state.get("pending")  # a checkpoint of before eval.background: none
         self.table.truncate(self.rows)
 
 

@@ -259,6 +259,7 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
         run_dir, cfg.eval.every_frames, recorder, clock, target=cfg.eval.target_success,
         stop_at=stop.target_success, patience=stop.patience,
         seed=evaluation_seed(cfg, "validation"), device=device,
+        lag_frames=cfg.eval.background_batches * cfg.collector.frames_per_batch,
     )
     evaluator.register(trainer)
     RandomStreams(collector, lambda: env_generators(env)).register(trainer)  # last
@@ -339,10 +340,15 @@ def train(cfg: DictConfig, run_dir: str | Path, graph: TrainingGraph) -> dict:
     """Train until ``collector.total_frames`` (nothing to do for a finished run being
     resumed), then write the run's outputs."""
     stopped = graph.evaluator.stop_reason is not None  # an early-stopped run being resumed
-    if graph.trainer.collected_frames < cfg.collector.total_frames and not stopped:
-        with graph.trainer.stop_on_signal():
-            graph.trainer.train()
-    return finish(cfg, Path(run_dir), graph)
+    if cfg.eval.background and cfg.eval.every_frames:
+        graph.evaluator.start_worker(cfg.threads)
+    try:
+        if graph.trainer.collected_frames < cfg.collector.total_frames and not stopped:
+            with graph.trainer.stop_on_signal():
+                graph.trainer.train()
+        return finish(cfg, Path(run_dir), graph)
+    finally:
+        graph.evaluator.close_worker()
 
 
 def run(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> dict:
@@ -350,11 +356,13 @@ def run(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> dict:
     return train(cfg, run_dir, prepare(cfg, run_dir, resume))
 
 
-def _test(policy_path: Path, cfg: DictConfig, graph: TrainingGraph) -> dict:
-    """Greedy results of an exported policy on the test starts."""
-    policy = torch.jit.load(str(policy_path))
-    episodes = rollout(policy, evaluation_starts(cfg, graph.params, "test"), graph.params,
-                       graph.reward, seed=evaluation_seed(cfg, "test"))
+def _test(policy_path: Path, cfg: DictConfig, graph: TrainingGraph, episodes=None) -> dict:
+    """Greedy results of an exported policy on the test starts (``episodes``: its rollout
+    there, when already rolled)."""
+    if episodes is None:
+        policy = torch.jit.load(str(policy_path))
+        episodes = rollout(policy, evaluation_starts(cfg, graph.params, "test"), graph.params,
+                           graph.reward, seed=evaluation_seed(cfg, "test"))
     result = summarize(episodes)
     result["evaluation_episodes"] = result.pop("episodes")
     if graph.params.has_current:
@@ -376,7 +384,11 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
     trainer, evaluator, last = graph.trainer, graph.evaluator, graph.greedy
     graph.recorder.save_trajectories()
     frames = trainer.collected_frames
-    if evaluator.last_frames != frames or evaluator.rows == 0:
+    evaluator.take_pending()  # a background validation still in flight
+    # the last policy is validated too, unless the validation stopped training (a background
+    # one stops it eval.background_batches batches after the frames it validated)
+    if evaluator.stop_reason is None and (evaluator.last_frames != frames
+                                          or evaluator.rows == 0):
         evaluator.evaluate(frames)
     max_rate, layout = graph.params.max_rate, observation_layout(graph.params)
     last_path = export_policy(last, max_rate, run_dir / "policy_last.pt", layout)
@@ -386,7 +398,13 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
         policy_path = export_policy(best, max_rate, run_dir / "policy.pt", layout)
     else:
         policy_path = export_policy(last, max_rate, run_dir / "policy.pt", layout)
+    worker = evaluator.worker  # tests policy_last.pt while this process tests policy.pt
+    if worker is not None:
+        worker.submit(last_path, evaluation_starts(cfg, graph.params, "test"),
+                      evaluation_seed(cfg, "test"))
     final = _test(policy_path, cfg, graph)
+    last_test = _test(last_path, cfg, graph, worker.result() if worker is not None else None)
+    evaluator.close_worker()  # nothing more to roll
     summary = {
         "algo": cfg.algo.name,
         "prior": prior_name(cfg.algo),  # the baseline a residual learner corrects
@@ -400,7 +418,7 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
         "validation_starts": evaluation_label(cfg, graph.params, "validation"),
         "policy": "best" if cfg.trainer.select_best else "last",
         "best": evaluator.best,  # the selected evaluation: frames, wall time, validation
-        "last": _test(last_path, cfg, graph),  # policy_last.pt on the test starts
+        "last": last_test,  # policy_last.pt on the test starts
         "first_validation_target": {"success": cfg.eval.target_success,
                                     **evaluator.first_target},
         "stop_reason": _stop_reason(cfg, graph),

@@ -1,0 +1,137 @@
+"""Rollouts in a second process, so that validation runs on a spare core while training goes on.
+
+A validation rolls the greedy policy from 500 starts for up to thousands of steps: seconds of
+work every ``eval.every_frames`` frames, during which the training process would otherwise
+wait. :class:`RolloutWorker` runs those rollouts in a child process (``spawn``: no thread
+pool is forked) with the run's thread count and device, so that its results are those of
+the same rollout in the training process bit for bit. The child keeps a copy of the greedy
+policy; each request sends the weights to roll (or the path of an exported ``policy.pt``)
+and gets the :class:`~shiprl.evaluation.rollout.RolloutResult` back.
+
+One request is in flight at a time; :meth:`RolloutWorker.result` waits for it. A request that
+fails in the child raises :class:`BackgroundRolloutError` in the parent with the child's
+traceback; a child that died (killed, out of memory) raises it with its exit code.
+"""
+
+from __future__ import annotations
+
+import copy
+import multiprocessing
+import traceback
+from pathlib import Path
+
+import numpy as np
+import torch
+
+__all__ = ["BackgroundRolloutError", "RolloutWorker"]
+
+POLL_SECONDS = 0.5  # how often a wait for a result checks that the child is still alive
+
+
+class BackgroundRolloutError(RuntimeError):
+    """A rollout of the background process failed, or the process is gone."""
+
+
+def _to_numpy(state: dict) -> dict:
+    return {k: v.detach().cpu().numpy() for k, v in state.items()}
+
+
+def _serve(conn, policy, params, reward, device: str, threads: int) -> None:
+    """The child: answer ``(weights or path, starts, seed)`` requests until ``None``."""
+    torch.set_num_threads(threads)
+    from shiprl.evaluation.rollout import rollout
+
+    device = torch.device(device)
+    policy = policy.to(device).eval()
+    while True:
+        request = conn.recv()
+        if request is None:
+            break
+        source, starts, seed = request
+        try:
+            if isinstance(source, str):
+                controller = torch.jit.load(source, map_location=device)
+            else:
+                policy.load_state_dict({k: torch.from_numpy(v) for k, v in source.items()})
+                controller = policy
+            reply = ("ok", rollout(controller, torch.from_numpy(starts), params, reward,
+                                   seed=seed, device=device))
+        except Exception:  # sent to the parent, which raises it
+            reply = ("error", traceback.format_exc())
+        conn.send(reply)
+    conn.close()
+
+
+class RolloutWorker:
+    """A child process rolling ``policy`` (a copy; only its weights change per request) with
+    ``params`` and ``reward`` on ``device``, ``threads`` torch threads."""
+
+    def __init__(self, policy: torch.nn.Module, params, reward, device="cpu", threads: int = 1):
+        context = multiprocessing.get_context("spawn")
+        self._conn, child = context.Pipe()
+        self._process = context.Process(
+            target=_serve, name="shiprl-rollouts", daemon=True,
+            args=(child, copy.deepcopy(policy).to("cpu"), params, reward, str(device),
+                  int(threads)),
+        )
+        self._process.start()
+        child.close()
+        self._busy = False
+
+    @property
+    def busy(self) -> bool:
+        """Whether a request is in flight (its result not yet taken)."""
+        return self._busy
+
+    def submit(self, source, starts: torch.Tensor, seed: int) -> None:
+        """Start one rollout: ``source`` is the policy's ``state_dict`` or the path of an
+        exported policy; ``starts`` and ``seed`` as :func:`shiprl.evaluation.rollout.rollout`
+        takes them."""
+        if self._busy:
+            raise RuntimeError("a background rollout is already in flight: take its result "
+                               "first")
+        payload = str(source) if isinstance(source, str | Path) else _to_numpy(source)
+        try:
+            self._conn.send((payload, np.ascontiguousarray(starts.detach().cpu().numpy()),
+                             int(seed)))
+        except OSError as err:  # the child is gone: its end of the pipe is closed
+            raise self._gone() from err
+        self._busy = True
+
+    def _gone(self) -> BackgroundRolloutError:
+        self._process.join(timeout=1)
+        return BackgroundRolloutError(
+            f"the background rollout process is gone (exit code {self._process.exitcode}: "
+            "killed, or out of memory?); eval.background=false validates in the training "
+            "process")
+
+    def result(self):
+        """Wait for the request in flight and return its ``RolloutResult``."""
+        if not self._busy:
+            raise RuntimeError("no background rollout in flight")
+        try:
+            while not self._conn.poll(POLL_SECONDS):
+                if not self._process.is_alive():
+                    raise self._gone()
+            status, value = self._conn.recv()
+        except (EOFError, OSError):  # the child died while the parent waited
+            raise self._gone() from None
+        finally:
+            self._busy = False
+        if status != "ok":
+            raise BackgroundRolloutError(f"the background rollout failed:\n{value}")
+        return value
+
+    def close(self) -> None:
+        """Stop the child (waiting for nothing in flight)."""
+        if self._process.is_alive():
+            try:
+                self._conn.send(None)
+            except OSError:
+                pass
+            self._process.join(timeout=5)
+            if self._process.is_alive():
+                self._process.terminate()
+                self._process.join(timeout=5)
+        self._conn.close()
+        self._busy = False

@@ -1,0 +1,136 @@
+"""Validation in a second process (``eval.background``, the default): the same rows, selection
+and exported policies as validating in the training process, the early stop a fixed number
+of batches later, a resumed run with a validation in flight the uninterrupted run, and a
+failing or killed rollout process an error, not a hang."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from tests.test_train_cli import TINY, read_rows, shiprl, without_wall_time
+
+# TINY validates in-process; these runs set eval.background themselves (later overrides win)
+BASE = [*TINY, "collector.total_frames=1024", "eval.validation_starts=16",
+        "trainer.figures=false"]
+
+
+def run(tmp_path, name: str, background: bool, *overrides: str):
+    run_dir = tmp_path / name
+    result = shiprl(*BASE, f"eval.background={str(background).lower()}", *overrides,
+                    f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return run_dir, json.loads((run_dir / "summary.json").read_text())
+
+
+def same_policies(a, b) -> None:
+    for name in ("policy.pt", "policy_last.pt"):
+        x = torch.jit.load(str(a / name)).state_dict()
+        y = torch.jit.load(str(b / name)).state_dict()
+        assert x.keys() == y.keys()
+        for key in x:
+            assert torch.equal(x[key], y[key]), (name, key)
+
+
+def without_times(summary: dict) -> dict:
+    summary = {k: v for k, v in summary.items() if k != "wall_time_s"}
+    for key in ("best", "first_validation_target"):
+        if summary.get(key):
+            summary[key] = {k: v for k, v in summary[key].items() if k != "wall_time_s"}
+    return summary
+
+
+def test_background_validation_gives_the_rows_and_policies_of_in_process(tmp_path):
+    """The validations roll the weights of the frames they are recorded at, in a process of
+    their own: every row, the selection, both exported policies and both test results are
+    those of validating in the training process."""
+    extra = ("trainer.early_stop.target_success=null",)
+    here, here_summary = run(tmp_path, "here", False, *extra)
+    there, there_summary = run(tmp_path, "there", True, *extra)
+    assert [int(r["frames"]) for r in read_rows(there / "evaluations.csv")] == [
+        256, 512, 768, 1024]
+    assert without_wall_time(there) == without_wall_time(here)
+    assert without_times(there_summary) == without_times(here_summary)
+    same_policies(here, there)
+
+
+def test_a_background_early_stop_comes_its_batches_later_with_the_same_selection(tmp_path):
+    """``trainer.early_stop.patience=1``: the second validation (1024 frames, no better than
+    the first) stops training. In-process the run stops there; in the background its result
+    is taken eval.background_batches (3) batches of 128 frames later, so the run trains 384
+    frames more, with the same rows and the same exported policy.pt."""
+    extra = ("collector.total_frames=4096", "eval.every_frames=512",
+             "trainer.early_stop.target_success=null", "trainer.early_stop.patience=1")
+    here, here_summary = run(tmp_path, "here", False, *extra)
+    there, there_summary = run(tmp_path, "there", True, *extra)
+    assert here_summary["stop_reason"].startswith("no better validation success for 1 "
+                                                  "evaluations at 1024 frames")
+    assert there_summary["stop_reason"] == here_summary["stop_reason"]
+    assert (here_summary["frames"], there_summary["frames"]) == (1024, 1024 + 3 * 128)
+    assert without_wall_time(there) == without_wall_time(here)  # no validation after the stop
+    assert len(without_wall_time(there)) == 2
+    assert without_times(there_summary)["best"] == without_times(here_summary)["best"]
+    for name in ("policy.pt",):
+        x = torch.jit.load(str(here / name)).state_dict()
+        y = torch.jit.load(str(there / name)).state_dict()
+        assert all(torch.equal(x[k], y[k]) for k in x)
+
+
+def test_a_resume_sends_the_validation_in_flight_again(tmp_path):
+    """DDPG. The run's final checkpoint (768 frames) holds the validation sent at 768 frames, still
+    in flight; resumed to 1536 frames, the run sends it again and ends as one run of 1536
+    frames does: the same rows (768 included, once) and policies."""
+    extra = ("algo=ddpg", "trainer.early_stop.target_success=null")
+    resumed, _ = run(tmp_path, "resumed", True, "collector.total_frames=768", *extra)
+    result = shiprl(str(resumed), "collector.total_frames=1536", cwd=tmp_path,
+                    module="shiprl.resume")
+    assert result.returncode == 0, result.stderr[-3000:]
+    whole, _ = run(tmp_path, "whole", True, "collector.total_frames=1536", *extra)
+    frames = [int(r["frames"]) for r in read_rows(resumed / "evaluations.csv")]
+    assert frames == [256, 512, 768, 1024, 1280, 1536]
+    assert without_wall_time(resumed) == without_wall_time(whole)
+    same_policies(resumed, whole)
+
+
+def test_the_rollout_process_rolls_as_this_one_and_reports_its_failures():
+    """One process for three checks: its rollout of given weights is this process's; weights
+    that do not fit raise BackgroundRolloutError with the child's traceback, and the process
+    answers again after it; a killed process raises it with the exit code, with no wait."""
+    from shiprl.configs import compose_config
+    from shiprl.evaluation.rollout import rollout
+    from shiprl.training.background import BackgroundRolloutError, RolloutWorker
+    from shiprl.training.trainer import make_learner
+    from shiprl.validation import reward_params, ship_params
+
+    cfg = compose_config([])
+    params, reward = ship_params(cfg), reward_params(cfg)
+    greedy = make_learner(cfg, params).greedy
+    worker = RolloutWorker(greedy, params, reward)
+    try:
+        starts = torch.tensor([[100.0, 100.0, 0.5, 0.0], [500.0, 800.0, 1.0, 0.1],
+                               [20.0, 500.0, -1.5, -0.2]])
+        torch.nn.init.normal_(next(greedy.parameters()))  # not the weights it was sent with
+        worker.submit(greedy.state_dict(), starts, seed=0)
+        there = worker.result()
+        here = rollout(greedy, starts, params, reward, seed=0)
+        assert list(there.outcome) == list(here.outcome)
+        assert there.steps.tolist() == here.steps.tolist()
+        assert there.returns.tolist() == here.returns.tolist()
+
+        wrong = {k + "_renamed": v for k, v in greedy.state_dict().items()}
+        worker.submit(wrong, starts, seed=0)
+        with pytest.raises(BackgroundRolloutError, match="(?s)Traceback.*Missing key"):
+            worker.result()
+        worker.submit(greedy.state_dict(), starts, seed=0)
+        assert worker.result().steps.tolist() == here.steps.tolist()
+
+        worker._process.kill()
+        worker._process.join()
+        with pytest.raises(BackgroundRolloutError, match="exit code -9"):
+            worker.submit(greedy.state_dict(), starts, seed=0)
+            worker.result()
+        assert not worker.busy
+    finally:
+        worker.close()
