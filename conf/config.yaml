@@ -88,7 +88,7 @@ eval:                        # greedy (noise-free) evaluation; init=fixed uses t
   test_starts: 1000          # random starts of the final test of policy.pt and policy_last.pt (summary.json)
   test_seed: 12345           # seed of the test starts (the same for every run; nothing is tuned on it)
   target_success: 0.97       # summary.json reports the frames and time to the first validation at this success
-  background: true           # validate in a second process on a spare core while training goes on (the same rows and selection; false: in the training process)
+  background: auto           # validate in a second process on a spare core while training goes on (the same rows and selection): auto = on the CPU when this process may use more cores than `threads` | true | false (in the training process)
   background_batches: 3      # collector batches trained while a background validation runs; its result (selection, early stop) is taken after them
 
 trainer:

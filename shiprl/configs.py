@@ -181,7 +181,7 @@ class EvalConfig:
     test_starts: int = 1000
     test_seed: int = 12345
     target_success: float = 0.97
-    background: bool = True
+    background: Any = "auto"  # auto | true | false (shiprl.validation.background_validation)
     background_batches: int = 3
 
 

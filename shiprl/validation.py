@@ -8,6 +8,7 @@ Each error names the key, its value and what is allowed.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import fields, replace
 
 import torch
@@ -95,6 +96,26 @@ def run_device(cfg: DictConfig) -> torch.device:
         raise ConfigError(str(err)) from None
 
 
+BACKGROUND = ("auto", True, False)
+
+
+def background_validation(cfg: DictConfig, device: torch.device) -> bool:
+    """Whether the run validates in a second process (``eval.background``): ``auto`` means
+    on the CPU when this process may use more cores than its ``threads`` (a SLURM task of
+    one CPU, or a one-core machine, validates in the training process); true and false say
+    so. Never without a periodic validation."""
+    value = cfg.eval.background
+    if not cfg.eval.every_frames:
+        return False
+    if value == "auto":
+        try:
+            cores = len(os.sched_getaffinity(0))
+        except AttributeError:  # not on Linux
+            cores = os.cpu_count() or 1
+        return torch.device(device).type == "cpu" and cores > cfg.threads
+    return bool(value)
+
+
 def validate_config(cfg: DictConfig) -> None:
     """Raise :class:`ConfigError` for the first out-of-range value of ``cfg``."""
     algos = tuple(ALGORITHMS)
@@ -160,6 +181,9 @@ def validate_config(cfg: DictConfig) -> None:
     _positive(cfg, "eval.every_frames", allow_zero=True)
     for key in ("validation_starts", "test_starts", "background_batches"):
         _positive(cfg, f"eval.{key}")
+    _check(any(cfg.eval.background is v for v in BACKGROUND[1:])
+           or cfg.eval.background == "auto", "eval.background", cfg.eval.background,
+           "auto, true or false")
     _check(cfg.eval.validation_seed != cfg.eval.test_seed, "eval.validation_seed",
            cfg.eval.validation_seed, f"a seed other than eval.test_seed = {cfg.eval.test_seed} "
            "(validation starts must not be test starts)")

@@ -44,9 +44,9 @@ def without_times(summary: dict) -> dict:
 
 def test_background_validation_gives_the_rows_and_policies_of_in_process(tmp_path):
     """The validations roll the weights of the frames they are recorded at, in a process of
-    their own: every row, the selection, both exported policies and both test results are
-    those of validating in the training process."""
-    extra = ("trainer.early_stop.target_success=null",)
+    their own: every row, the selection, both exported policies, both test results and the
+    figures are those of validating in the training process."""
+    extra = ("trainer.early_stop.target_success=null", "trainer.figures=true")
     here, here_summary = run(tmp_path, "here", False, *extra)
     there, there_summary = run(tmp_path, "there", True, *extra)
     assert [int(r["frames"]) for r in read_rows(there / "evaluations.csv")] == [
@@ -54,6 +54,11 @@ def test_background_validation_gives_the_rows_and_policies_of_in_process(tmp_pat
     assert without_wall_time(there) == without_wall_time(here)
     assert without_times(there_summary) == without_times(here_summary)
     same_policies(here, there)
+    # the success map, drawn by the second process, is the same image
+    figures = sorted(p.name for p in there.glob("*.png"))
+    assert "success_map.png" in figures and len(figures) == 4
+    for name in figures:
+        assert (there / name).read_bytes() == (here / name).read_bytes(), name
 
 
 def test_a_background_early_stop_comes_its_batches_later_with_the_same_selection(tmp_path):
@@ -92,6 +97,27 @@ def test_a_resume_sends_the_validation_in_flight_again(tmp_path):
     assert frames == [256, 512, 768, 1024, 1280, 1536]
     assert without_wall_time(resumed) == without_wall_time(whole)
     same_policies(resumed, whole)
+
+
+def test_auto_validates_in_the_background_only_with_a_core_to_spare(monkeypatch):
+    """``eval.background=auto``: on the CPU when the process may use more cores than its
+    torch threads; not with as many threads as cores, not on CUDA, never without a periodic
+    validation; true and false as set."""
+    import os
+
+    from shiprl.configs import compose_config
+    from shiprl.validation import background_validation
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    cpu, cuda = torch.device("cpu"), torch.device("cuda")
+
+    def bg(*overrides, device=cpu):
+        return background_validation(compose_config(list(overrides)), device)
+
+    assert bg() and bg("threads=1")
+    assert not bg("threads=2") and not bg(device=cuda)
+    assert not bg("eval.every_frames=0") and not bg("eval.every_frames=0", "eval.background=true")
+    assert bg("threads=2", "eval.background=true") and not bg("eval.background=false")
 
 
 def test_the_rollout_process_rolls_as_this_one_and_reports_its_failures():

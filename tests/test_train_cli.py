@@ -170,6 +170,7 @@ BAD_VALUES = [
     ("compile.cudagraphs=true", "compile.cudagraphs=true is invalid on device cpu"),
     ("compile.mode=fastest", "compile.mode='fastest' is invalid"),
     ("eval.background_batches=0", "eval.background_batches=0 is invalid"),
+    ("eval.background=maybe", "eval.background='maybe' is invalid"),
 ]
 
 

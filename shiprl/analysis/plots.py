@@ -373,18 +373,23 @@ def image_rgba(outcome: np.ndarray, steps: np.ndarray, norm: Normalize) -> np.nd
     return rgba
 
 
-def write_run_figures(run_dir, grid: int = MAP_GRID, random_episodes: int = 200) -> list[Path]:
+def write_run_figures(run_dir, grid: int = MAP_GRID, random_episodes: int = 200,
+                      worker=None) -> list[Path]:
     """Write all four figures of a run folder into it; their paths.
 
     Needs ``episodes.csv``, ``train_trajectories.npz``, ``policy.pt`` (and reads
     ``.hydra/config.yaml`` for the task); a missing or malformed file raises an error naming it.
+    With a ``worker`` (:class:`shiprl.training.background.RolloutWorker`, idle) the success
+    map, the slowest figure, is drawn there while this process draws the other three.
     """
     run_dir = Path(run_dir)
+    if worker is not None:
+        worker.submit_call(plot_success_map, run_dir, grid=grid)
     figures = [
         plot_learning_curve(run_dir, random_episodes=random_episodes),
         plot_train_trajectories(run_dir),
         plot_greedy_trajectories(run_dir),
-        plot_success_map(run_dir, grid=grid),
+        worker.result() if worker is not None else plot_success_map(run_dir, grid=grid),
     ]
     return [f for f in figures if f is not None]
 

@@ -37,7 +37,8 @@ def _to_numpy(state: dict) -> dict:
 
 
 def _serve(conn, policy, params, reward, device: str, threads: int) -> None:
-    """The child: answer ``(weights or path, starts, seed)`` requests until ``None``."""
+    """The child: answer ``("rollout", weights or path, starts, seed)`` and
+    ``("call", function, args, kwargs)`` requests until ``None``."""
     torch.set_num_threads(threads)
     from shiprl.evaluation.rollout import rollout
 
@@ -47,15 +48,19 @@ def _serve(conn, policy, params, reward, device: str, threads: int) -> None:
         request = conn.recv()
         if request is None:
             break
-        source, starts, seed = request
         try:
-            if isinstance(source, str):
-                controller = torch.jit.load(source, map_location=device)
+            if request[0] == "call":
+                _, function, args, kwargs = request
+                reply = ("ok", function(*args, **kwargs))
             else:
-                policy.load_state_dict({k: torch.from_numpy(v) for k, v in source.items()})
-                controller = policy
-            reply = ("ok", rollout(controller, torch.from_numpy(starts), params, reward,
-                                   seed=seed, device=device))
+                _, source, starts, seed = request
+                if isinstance(source, str):
+                    controller = torch.jit.load(source, map_location=device)
+                else:
+                    policy.load_state_dict({k: torch.from_numpy(v) for k, v in source.items()})
+                    controller = policy
+                reply = ("ok", rollout(controller, torch.from_numpy(starts), params, reward,
+                                       seed=seed, device=device))
         except Exception:  # sent to the parent, which raises it
             reply = ("error", traceback.format_exc())
         conn.send(reply)
@@ -87,13 +92,21 @@ class RolloutWorker:
         """Start one rollout: ``source`` is the policy's ``state_dict`` or the path of an
         exported policy; ``starts`` and ``seed`` as :func:`shiprl.evaluation.rollout.rollout`
         takes them."""
-        if self._busy:
-            raise RuntimeError("a background rollout is already in flight: take its result "
-                               "first")
         payload = str(source) if isinstance(source, str | Path) else _to_numpy(source)
+        self._send(("rollout", payload, np.ascontiguousarray(starts.detach().cpu().numpy()),
+                    int(seed)))
+
+    def submit_call(self, function, *args, **kwargs) -> None:
+        """Start ``function(*args, **kwargs)`` there (a module-level function; the arguments
+        and the result pickled), e.g. a figure drawn while this process draws the others."""
+        self._send(("call", function, args, kwargs))
+
+    def _send(self, request) -> None:
+        if self._busy:
+            raise RuntimeError("a background request is already in flight: take its result "
+                               "first")
         try:
-            self._conn.send((payload, np.ascontiguousarray(starts.detach().cpu().numpy()),
-                             int(seed)))
+            self._conn.send(request)
         except OSError as err:  # the child is gone: its end of the pipe is closed
             raise self._gone() from err
         self._busy = True
@@ -106,7 +119,8 @@ class RolloutWorker:
             "process")
 
     def result(self):
-        """Wait for the request in flight and return its ``RolloutResult``."""
+        """Wait for the request in flight and return its result (a rollout's
+        ``RolloutResult``)."""
         if not self._busy:
             raise RuntimeError("no background rollout in flight")
         try:
@@ -119,7 +133,7 @@ class RolloutWorker:
         finally:
             self._busy = False
         if status != "ok":
-            raise BackgroundRolloutError(f"the background rollout failed:\n{value}")
+            raise BackgroundRolloutError(f"the background request failed:\n{value}")
         return value
 
     def close(self) -> None:

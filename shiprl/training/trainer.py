@@ -49,6 +49,7 @@ from shiprl.training.hooks import (
 from shiprl.training.residual import PriorAction, greedy_policy, make_prior, prior_name
 from shiprl.validation import (
     ConfigError,
+    background_validation,
     reward_params,
     run_device,
     ship_params,
@@ -340,7 +341,7 @@ def train(cfg: DictConfig, run_dir: str | Path, graph: TrainingGraph) -> dict:
     """Train until ``collector.total_frames`` (nothing to do for a finished run being
     resumed), then write the run's outputs."""
     stopped = graph.evaluator.stop_reason is not None  # an early-stopped run being resumed
-    if cfg.eval.background and cfg.eval.every_frames:
+    if background_validation(cfg, graph.learner.device):
         graph.evaluator.start_worker(cfg.threads)
     try:
         if graph.trainer.collected_frames < cfg.collector.total_frames and not stopped:
@@ -404,7 +405,6 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
                       evaluation_seed(cfg, "test"))
     final = _test(policy_path, cfg, graph)
     last_test = _test(last_path, cfg, graph, worker.result() if worker is not None else None)
-    evaluator.close_worker()  # nothing more to roll
     summary = {
         "algo": cfg.algo.name,
         "prior": prior_name(cfg.algo),  # the baseline a residual learner corrects
@@ -432,7 +432,8 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
     (run_dir / "summary.json").write_text(json.dumps(_no_nan(summary), indent=2) + "\n")
     OmegaConf.save(cfg, run_dir / "config.yaml")
     if cfg.trainer.figures:
-        write_figures(run_dir)
+        write_figures(run_dir, worker)  # the success map drawn by the worker, if there is one
+    evaluator.close_worker()
     return summary
 
 
@@ -445,7 +446,7 @@ def _no_nan(value):
     return None if isinstance(value, float) and math.isnan(value) else value
 
 
-def write_figures(run_dir: Path) -> None:
+def write_figures(run_dir: Path, worker=None) -> None:
     from shiprl.analysis.plots import write_run_figures  # matplotlib is imported only when drawing
 
-    write_run_figures(run_dir)
+    write_run_figures(run_dir, worker=worker)
