@@ -154,9 +154,35 @@ def test_the_rollout_process_rolls_as_this_one_and_reports_its_failures():
 
         worker._process.kill()
         worker._process.join()
-        with pytest.raises(BackgroundRolloutError, match="exit code -9"):
+        with pytest.raises(BackgroundRolloutError, match="exit code -9: killed by signal 9"):
             worker.submit(greedy.state_dict(), starts, seed=0)
             worker.result()
         assert not worker.busy
     finally:
         worker.close()
+
+
+def test_a_script_without_a_main_guard_validates_in_the_background(tmp_path):
+    """The second process does not run the parent's main script (``spawn`` would, and a
+    script calling ``run`` at its top level would start training again in it)."""
+    import subprocess
+    import sys
+
+    from tests.test_train_cli import ROOT
+
+    run_dir = tmp_path / "run"
+    script = tmp_path / "train_here.py"
+    script.write_text(
+        "from shiprl.configs import compose_config\n"
+        "from shiprl.training.trainer import run\n"
+        "print('script body ran', flush=True)\n"
+        f"cfg = compose_config({[*BASE, 'eval.background=true']!r})\n"
+        f"run(cfg, {str(run_dir)!r})\n"
+    )
+    env = {**__import__("os").environ, "PYTHONPATH": str(ROOT), "PYTHONWARNINGS": "ignore"}
+    result = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env,
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.count("script body ran") == 1
+    assert [int(r["frames"]) for r in read_rows(run_dir / "evaluations.csv")] == [
+        256, 512, 768, 1024]

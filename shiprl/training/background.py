@@ -15,8 +15,10 @@ traceback; a child that died (killed, out of memory) raises it with its exit cod
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import multiprocessing
+import sys
 import traceback
 from pathlib import Path
 
@@ -30,6 +32,29 @@ POLL_SECONDS = 0.5  # how often a wait for a result checks that the child is sti
 
 class BackgroundRolloutError(RuntimeError):
     """A rollout of the background process failed, or the process is gone."""
+
+
+@contextlib.contextmanager
+def _main_script_hidden():
+    """Start a ``spawn`` child without running the parent's main script in it.
+
+    ``spawn`` imports the parent's ``__main__`` (by name, or from its file) in the child
+    before the child runs anything, which re-runs a user's script that calls ``run(cfg)``
+    without an ``if __name__ == "__main__"`` guard, and costs ``python -m shiprl`` Hydra's
+    imports. The child needs nothing from it: what it receives are shiprl's objects."""
+    main = sys.modules.get("__main__")
+    saved = {name: main.__dict__[name] for name in ("__spec__", "__file__")
+             if main is not None and name in main.__dict__}
+    try:
+        for name in saved:
+            if name == "__spec__":
+                main.__spec__ = None
+            else:
+                del main.__dict__[name]
+        yield
+    finally:
+        for name, value in saved.items():
+            setattr(main, name, value)
 
 
 def _to_numpy(state: dict) -> dict:
@@ -79,7 +104,8 @@ class RolloutWorker:
             args=(child, copy.deepcopy(policy).to("cpu"), params, reward, str(device),
                   int(threads)),
         )
-        self._process.start()
+        with _main_script_hidden():
+            self._process.start()
         child.close()
         self._busy = False
 
@@ -113,10 +139,12 @@ class RolloutWorker:
 
     def _gone(self) -> BackgroundRolloutError:
         self._process.join(timeout=1)
+        code = self._process.exitcode
+        why = (f"killed by signal {-code}" if code is not None and code < 0
+               else "its error, if any, is printed above")
         return BackgroundRolloutError(
-            f"the background rollout process is gone (exit code {self._process.exitcode}: "
-            "killed, or out of memory?); eval.background=false validates in the training "
-            "process")
+            f"the background rollout process is gone (exit code {code}: {why}); "
+            "eval.background=false validates in the training process")
 
     def result(self):
         """Wait for the request in flight and return its result (a rollout's
