@@ -186,3 +186,40 @@ def test_a_script_without_a_main_guard_validates_in_the_background(tmp_path):
     assert result.stdout.count("script body ran") == 1
     assert [int(r["frames"]) for r in read_rows(run_dir / "evaluations.csv")] == [
         256, 512, 768, 1024]
+
+
+def test_ctrl_c_stops_a_background_run_cleanly(tmp_path):
+    """Ctrl-C reaches the whole process group, the rollout process included: the run stops
+    at the end of its batch and still writes its policies and summary (the rollout process
+    ignores the signal and answers the validation in flight)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from tests.test_train_cli import ROOT
+
+    run_dir = tmp_path / "run"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONWARNINGS": "ignore"}
+    args = [*BASE, "collector.total_frames=100000", "eval.background=true",
+            "trainer.early_stop.target_success=null", f"hydra.run.dir={run_dir}"]
+    proc = subprocess.Popen([sys.executable, "-m", "shiprl", *args], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        evaluations = run_dir / "evaluations.csv"
+        while not (evaluations.exists() and len(evaluations.read_text().splitlines()) >= 3):
+            assert proc.poll() is None and time.monotonic() < deadline, "no validation row"
+            time.sleep(0.1)
+        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
+        _, err = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0, err[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["stop_reason"].startswith("interrupted at")
+    assert summary["frames"] < 100000
+    assert (run_dir / "policy.pt").exists() and (run_dir / "policy_last.pt").exists()

@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import multiprocessing
+import signal
 import sys
 import traceback
 from pathlib import Path
@@ -63,14 +64,23 @@ def _to_numpy(state: dict) -> dict:
 
 def _serve(conn, policy, params, reward, device: str, threads: int) -> None:
     """The child: answer ``("rollout", weights or path, starts, seed)`` and
-    ``("call", function, args, kwargs)`` requests until ``None``."""
+    ``("call", function, args, kwargs)`` requests until ``None`` (or the parent is gone).
+
+    Ctrl-C and SIGTERM reach the whole process group; the parent stops training cleanly on
+    them (``Trainer.stop_on_signal``) and still needs this process's answers, so it ignores
+    both and leaves when the parent says so or closes the pipe."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     torch.set_num_threads(threads)
     from shiprl.evaluation.rollout import rollout
 
     device = torch.device(device)
     policy = policy.to(device).eval()
     while True:
-        request = conn.recv()
+        try:
+            request = conn.recv()
+        except EOFError:  # the parent is gone
+            break
         if request is None:
             break
         try:
@@ -172,8 +182,8 @@ class RolloutWorker:
             except OSError:
                 pass
             self._process.join(timeout=5)
-            if self._process.is_alive():
-                self._process.terminate()
+            if self._process.is_alive():  # busy with a long request; it ignores SIGTERM
+                self._process.kill()
                 self._process.join(timeout=5)
         self._conn.close()
         self._busy = False
