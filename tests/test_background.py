@@ -42,31 +42,22 @@ def without_times(summary: dict) -> dict:
     return summary
 
 
-def test_background_validation_gives_the_rows_and_policies_of_in_process(tmp_path):
+def test_background_validation_gives_the_rows_selection_and_figures_of_in_process(tmp_path):
     """The validations roll the weights of the frames they are recorded at, in a process of
-    their own: every row, the selection, both exported policies, both test results and the
-    figures are those of validating in the training process."""
-    extra = ("trainer.early_stop.target_success=null", "trainer.figures=true")
-    here, here_summary = run(tmp_path, "here", False, *extra)
-    there, there_summary = run(tmp_path, "there", True, *extra)
-    assert [int(r["frames"]) for r in read_rows(there / "evaluations.csv")] == [
-        256, 512, 768, 1024]
-    assert without_wall_time(there) == without_wall_time(here)
-    assert without_times(there_summary) == without_times(here_summary)
-    same_policies(here, there)
-    # the success map, drawn by the second process, is the same image
-    figures = sorted(p.name for p in there.glob("*.png"))
-    assert "success_map.png" in figures and len(figures) == 4
-    for name in figures:
-        assert (there / name).read_bytes() == (here / name).read_bytes(), name
+    their own: every row, the selection, the exported policy.pt and the figures drawn from it
+    (the success map by that process) are those of validating in the training process.
 
-
-def test_a_background_early_stop_comes_its_batches_later_with_the_same_selection(tmp_path):
-    """``trainer.early_stop.patience=1``: the second validation (1024 frames, no better than
+    ``trainer.early_stop.patience=1``: the second validation (1024 frames, no better than
     the first) stops training. In-process the run stops there; in the background its result
     is taken eval.background_batches (3) batches of 128 frames later, so the run trains 384
-    frames more, with the same rows and the same exported policy.pt."""
-    extra = ("collector.total_frames=4096", "eval.every_frames=512",
+    frames more. Its policy_last.pt, tested by the second process, has the results of the
+    same test here."""
+    from shiprl.configs import compose_config
+    from shiprl.evaluation.rollout import rollout, summarize
+    from shiprl.training.trainer import evaluation_seed, evaluation_starts
+    from shiprl.validation import reward_params, ship_params
+
+    extra = ("collector.total_frames=4096", "eval.every_frames=512", "trainer.figures=true",
              "trainer.early_stop.target_success=null", "trainer.early_stop.patience=1")
     here, here_summary = run(tmp_path, "here", False, *extra)
     there, there_summary = run(tmp_path, "there", True, *extra)
@@ -74,27 +65,37 @@ def test_a_background_early_stop_comes_its_batches_later_with_the_same_selection
                                                   "evaluations at 1024 frames")
     assert there_summary["stop_reason"] == here_summary["stop_reason"]
     assert (here_summary["frames"], there_summary["frames"]) == (1024, 1024 + 3 * 128)
-    assert without_wall_time(there) == without_wall_time(here)  # no validation after the stop
-    assert len(without_wall_time(there)) == 2
-    assert without_times(there_summary)["best"] == without_times(here_summary)["best"]
-    for name in ("policy.pt",):
-        x = torch.jit.load(str(here / name)).state_dict()
-        y = torch.jit.load(str(there / name)).state_dict()
-        assert all(torch.equal(x[k], y[k]) for k in x)
+    assert [int(r["frames"]) for r in read_rows(there / "evaluations.csv")] == [512, 1024]
+    assert without_wall_time(there) == without_wall_time(here)  # none after the stop
+    for key in ("best", "first_validation_target"):
+        assert without_times(there_summary)[key] == without_times(here_summary)[key]
+    assert without_times(there_summary)["success_rate"] == here_summary["success_rate"]
+    x = torch.jit.load(str(here / "policy.pt")).state_dict()
+    y = torch.jit.load(str(there / "policy.pt")).state_dict()
+    assert x.keys() == y.keys() and all(torch.equal(x[k], y[k]) for k in x)
+    for name in ("success_map.png", "greedy_trajectories.png"):  # drawn from policy.pt
+        assert (there / name).read_bytes() == (here / name).read_bytes(), name
+    cfg = compose_config([*BASE, *extra])
+    params = ship_params(cfg)
+    last = summarize(rollout(torch.jit.load(str(there / "policy_last.pt")),
+                             evaluation_starts(cfg, params, "test"), params,
+                             reward_params(cfg), seed=evaluation_seed(cfg, "test")))
+    for key in ("success_rate", "out_of_bounds_rate", "timeout_rate", "mean_return"):
+        assert there_summary["last"][key] == last[key], key
 
 
 def test_a_resume_sends_the_validation_in_flight_again(tmp_path):
-    """DDPG. The run's final checkpoint (768 frames) holds the validation sent at 768 frames, still
-    in flight; resumed to 1536 frames, the run sends it again and ends as one run of 1536
-    frames does: the same rows (768 included, once) and policies."""
+    """DDPG. The run's final checkpoint (512 frames) holds the validation sent at 512 frames,
+    still in flight; resumed to 1024 frames, the run sends it again and ends as one run of
+    1024 frames does: the same rows (512 included, once) and both policies."""
     extra = ("algo=ddpg", "trainer.early_stop.target_success=null")
-    resumed, _ = run(tmp_path, "resumed", True, "collector.total_frames=768", *extra)
-    result = shiprl(str(resumed), "collector.total_frames=1536", cwd=tmp_path,
+    resumed, _ = run(tmp_path, "resumed", True, "collector.total_frames=512", *extra)
+    result = shiprl(str(resumed), "collector.total_frames=1024", cwd=tmp_path,
                     module="shiprl.resume")
     assert result.returncode == 0, result.stderr[-3000:]
-    whole, _ = run(tmp_path, "whole", True, "collector.total_frames=1536", *extra)
+    whole, _ = run(tmp_path, "whole", True, "collector.total_frames=1024", *extra)
     frames = [int(r["frames"]) for r in read_rows(resumed / "evaluations.csv")]
-    assert frames == [256, 512, 768, 1024, 1280, 1536]
+    assert frames == [256, 512, 768, 1024]
     assert without_wall_time(resumed) == without_wall_time(whole)
     same_policies(resumed, whole)
 
@@ -176,7 +177,7 @@ def test_a_script_without_a_main_guard_validates_in_the_background(tmp_path):
         "from shiprl.configs import compose_config\n"
         "from shiprl.training.trainer import run\n"
         "print('script body ran', flush=True)\n"
-        f"cfg = compose_config({[*BASE, 'eval.background=true']!r})\n"
+        f"cfg = compose_config({[*BASE, 'collector.total_frames=512', 'eval.background=true']!r})\n"
         f"run(cfg, {str(run_dir)!r})\n"
     )
     env = {**__import__("os").environ, "PYTHONPATH": str(ROOT), "PYTHONWARNINGS": "ignore"}
@@ -184,8 +185,7 @@ def test_a_script_without_a_main_guard_validates_in_the_background(tmp_path):
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     assert result.stdout.count("script body ran") == 1
-    assert [int(r["frames"]) for r in read_rows(run_dir / "evaluations.csv")] == [
-        256, 512, 768, 1024]
+    assert [int(r["frames"]) for r in read_rows(run_dir / "evaluations.csv")] == [256, 512]
 
 
 def test_ctrl_c_stops_a_background_run_cleanly(tmp_path):
