@@ -223,3 +223,26 @@ def test_ctrl_c_stops_a_background_run_cleanly(tmp_path):
     assert summary["stop_reason"].startswith("interrupted at")
     assert summary["frames"] < 100000
     assert (run_dir / "policy.pt").exists() and (run_dir / "policy_last.pt").exists()
+
+
+def test_a_joblib_sweep_validates_in_the_background(tmp_path):
+    """A job of Hydra's joblib launcher runs in a loky worker, whose global start method
+    ("loky") a spawned child cannot set: the rollout process starts there too."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.test_train_cli import ROOT
+
+    sweep = tmp_path / "sweep"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONWARNINGS": "ignore"}
+    result = subprocess.run(
+        [sys.executable, "-m", "shiprl", "-m", "algo=naf,ddpg", *BASE,
+         "collector.total_frames=512", "eval.background=true",
+         "trainer.early_stop.target_success=null", "hydra/launcher=joblib",
+         "hydra.launcher.n_jobs=2", f"hydra.sweep.dir={sweep}"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    for job in ("0", "1"):
+        frames = [int(r["frames"]) for r in read_rows(sweep / job / "evaluations.csv")]
+        assert frames == [256, 512], job

@@ -36,24 +36,31 @@ class BackgroundRolloutError(RuntimeError):
 
 
 @contextlib.contextmanager
-def _main_script_hidden():
-    """Start a ``spawn`` child without running the parent's main script in it.
+def _clean_spawn():
+    """Start a ``spawn`` child that runs nothing of the parent but what it is sent.
 
-    ``spawn`` imports the parent's ``__main__`` (by name, or from its file) in the child
-    before the child runs anything, which re-runs a user's script that calls ``run(cfg)``
-    without an ``if __name__ == "__main__"`` guard, and costs ``python -m shiprl`` Hydra's
-    imports. The child needs nothing from it: what it receives are shiprl's objects."""
+    - ``spawn`` imports the parent's ``__main__`` (by name, or from its file) in the child
+      before the child runs anything. That re-runs a user's script that calls ``run(cfg)``
+      without an ``if __name__ == "__main__"`` guard, and costs ``python -m shiprl`` Hydra's
+      imports. The child needs nothing from it: what it receives are shiprl's objects.
+    - The child also sets the parent's global start method, which fails for one only the
+      parent knows: a job of Hydra's joblib launcher runs in a loky worker, whose method is
+      "loky". For the start, the global method is spawn's."""
     main = sys.modules.get("__main__")
     saved = {name: main.__dict__[name] for name in ("__spec__", "__file__")
              if main is not None and name in main.__dict__}
+    default = multiprocessing.context._default_context
+    method = default._actual_context
     try:
         for name in saved:
             if name == "__spec__":
                 main.__spec__ = None
             else:
                 del main.__dict__[name]
+        default._actual_context = default.get_context("spawn")
         yield
     finally:
+        default._actual_context = method
         for name, value in saved.items():
             setattr(main, name, value)
 
@@ -114,7 +121,7 @@ class RolloutWorker:
             args=(child, copy.deepcopy(policy).to("cpu"), params, reward, str(device),
                   int(threads)),
         )
-        with _main_script_hidden():
+        with _clean_spawn():
             self._process.start()
         child.close()
         self._busy = False
