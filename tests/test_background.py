@@ -10,7 +10,7 @@ import json
 import pytest
 import torch
 
-from tests.test_train_cli import TINY, read_rows, shiprl, without_wall_time
+from tests.test_train_cli import TINY, read_rows, same_policies, shiprl, without_wall_time
 
 # TINY validates in-process; these runs set eval.background themselves (later overrides win)
 BASE = [*TINY, "collector.total_frames=1024", "eval.validation_starts=16",
@@ -23,15 +23,6 @@ def run(tmp_path, name: str, background: bool, *overrides: str):
                     f"hydra.run.dir={run_dir}", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     return run_dir, json.loads((run_dir / "summary.json").read_text())
-
-
-def same_policies(a, b) -> None:
-    for name in ("policy.pt", "policy_last.pt"):
-        x = torch.jit.load(str(a / name)).state_dict()
-        y = torch.jit.load(str(b / name)).state_dict()
-        assert x.keys() == y.keys()
-        for key in x:
-            assert torch.equal(x[key], y[key]), (name, key)
 
 
 def without_times(summary: dict) -> dict:
@@ -70,13 +61,12 @@ def test_background_validation_gives_the_rows_selection_and_figures_of_in_proces
     for key in ("best", "first_validation_target"):
         assert without_times(there_summary)[key] == without_times(here_summary)[key]
     assert without_times(there_summary)["success_rate"] == here_summary["success_rate"]
-    x = torch.jit.load(str(here / "policy.pt")).state_dict()
-    y = torch.jit.load(str(there / "policy.pt")).state_dict()
-    assert x.keys() == y.keys() and all(torch.equal(x[k], y[k]) for k in x)
+    same_policies(here, there, names=("policy.pt",))
     for name in ("success_map.png", "greedy_trajectories.png"):  # drawn from policy.pt
         assert (there / name).read_bytes() == (here / name).read_bytes(), name
     cfg = compose_config([*BASE, *extra])
     params = ship_params(cfg)
+    torch.set_num_threads(cfg.threads)  # as the run tested it (pytest alone may have more)
     last = summarize(rollout(torch.jit.load(str(there / "policy_last.pt")),
                              evaluation_starts(cfg, params, "test"), params,
                              reward_params(cfg), seed=evaluation_seed(cfg, "test")))

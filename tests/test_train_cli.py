@@ -493,12 +493,17 @@ def test_a_killed_and_resumed_run_is_the_uninterrupted_run(tmp_path):
     assert (killed / "episodes.csv").read_text() == (whole / "episodes.csv").read_text()
 
     assert without_wall_time(killed) == without_wall_time(whole)
-    for name in ("policy.pt", "policy_last.pt"):
-        a = torch.jit.load(str(killed / name)).state_dict()
-        b = torch.jit.load(str(whole / name)).state_dict()
-        assert a.keys() == b.keys()
-        for key in a:
-            assert torch.equal(a[key], b[key]), (name, key)
+    same_policies(killed, whole)
+
+
+def same_policies(a: Path, b: Path, names=("policy.pt", "policy_last.pt")) -> None:
+    """The exported policies ``names`` of run folders ``a`` and ``b`` have equal weights."""
+    for name in names:
+        x = torch.jit.load(str(a / name)).state_dict()
+        y = torch.jit.load(str(b / name)).state_dict()
+        assert x.keys() == y.keys()
+        for key in x:
+            assert torch.equal(x[key], y[key]), (name, key)
 
 
 def damage(checkpoint: Path) -> str:
