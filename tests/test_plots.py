@@ -18,6 +18,7 @@ from omegaconf import OmegaConf
 
 from shiprl.analysis import plots
 from shiprl.envs.dynamics import ShipParams
+from shiprl.envs.task import observation_layout
 from shiprl.evaluation.baselines import PursuitController
 
 MAX_STEPS = 400  # short episodes keep the rollouts behind the figures fast
@@ -125,6 +126,37 @@ def test_success_grid_counts_outcomes():
     assert (outcome[:, 4, 4] == "passed").all() and (steps[:, 4, 4] == 1).all()
     # Far cells cannot reach the gate within 400 steps (240 m): they time out or leave.
     assert (outcome[:, 0, 0] != "passed").all()
+
+
+def test_success_map_titles_do_not_overlap(tmp_path, monkeypatch):
+    """Under a current the panels' labels are the longest ("2 m/s current to the south"):
+    side by side, no two titles of a row may share a pixel."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from shiprl.training.export import export_policy
+    from shiprl.validation import ship_params
+
+    run = make_fake_run(tmp_path / "run", init="random")
+    cfg = OmegaConf.load(run / ".hydra" / "config.yaml")
+    cfg.env.current = {"max_speed": 2.0}
+    OmegaConf.save(cfg, run / ".hydra" / "config.yaml")
+    params = ship_params(cfg)
+    export_policy(PursuitController(params, over_ground=True), params.max_rate,
+                  run / "policy.pt", observation_layout(params))
+    figures = []
+    save = plots._save
+    monkeypatch.setattr(plots, "_save", lambda fig, path: (figures.append(fig), save(fig, path))[1])
+    plots.plot_success_map(run, grid=4)
+    (fig,) = figures
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    titled = [ax for ax in fig.axes if ax.get_title()]
+    assert len(titled) == 8 and "current to the south" in titled[2].get_title()
+    for row in (titled[:4], titled[4:]):
+        boxes = sorted((ax.title.get_window_extent(renderer) for ax in row), key=lambda b: b.x0)
+        for left, right in zip(boxes[:-1], boxes[1:], strict=True):
+            assert left.x1 < right.x0, f"titles overlap: {left} and {right}"
 
 
 def test_smooth_is_a_trailing_mean():

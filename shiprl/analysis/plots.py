@@ -342,7 +342,8 @@ def plot_success_map(run_dir, out=None, grid: int = MAP_GRID) -> Path | None:
                             xytext=(0.9 * size, 0.12 * size),
                             arrowprops={"arrowstyle": "-|>", "color": "cyan", "lw": 2})
             rate = float((outcome[col] == PASSED).mean())
-            ax.set_title(f"{label}, {name}: {rate:.0%} passed", fontsize=9)
+            # two lines: four panels side by side leave no room for one long title each
+            ax.set_title(f"{label}: {rate:.0%} passed\n{name}", fontsize=9)
             ax.set_xlim(0, size)
             ax.set_ylim(0, size)
             ax.set_aspect("equal")

@@ -14,12 +14,15 @@ def draw_gates(ax, gates, color="tab:green", numbered: bool = True, lw: float = 
     passed."""
     gates = np.asarray(gates, dtype=float).reshape(-1, 4)
     for k, (ax_, ay, bx, by) in enumerate(gates):
-        ax.plot([ax_, bx], [ay, by], color=color, lw=lw, solid_capstyle="butt",
+        # above the paths (zorder 2), so that many paths through a gate do not hide it
+        ax.plot([ax_, bx], [ay, by], color=color, lw=lw, solid_capstyle="butt", zorder=3,
                 label="gate" if k == 0 else None)
         if numbered and len(gates) > 1:
             ax.annotate(str(k + 1), (0.5 * (ax_ + bx), 0.5 * (ay + by)), xytext=(6, 6),
                         textcoords="offset points", color=color, fontsize=10,
-                        fontweight="bold")
+                        fontweight="bold", zorder=4,
+                        bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none",
+                              "alpha": 0.85})
 
 
 def draw_field(ax, params: ShipParams, gates=None) -> None:
