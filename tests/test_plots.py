@@ -128,24 +128,37 @@ def test_success_grid_counts_outcomes():
     assert (outcome[:, 0, 0] != "passed").all()
 
 
-def test_success_map_titles_do_not_overlap(tmp_path, monkeypatch):
-    """Under a current the panels' labels are the longest ("2 m/s current to the south"):
-    side by side, no two titles of a row may share a pixel."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
+def make_fake_current_run(path: Path) -> Path:
+    """A fake run under a current of up to 2 m/s whose policy is the course-over-ground
+    pursuit, exported with the current task's observation layout."""
     from shiprl.training.export import export_policy
     from shiprl.validation import ship_params
 
-    run = make_fake_run(tmp_path / "run", init="random")
+    run = make_fake_run(path, init="random")
     cfg = OmegaConf.load(run / ".hydra" / "config.yaml")
     cfg.env.current = {"max_speed": 2.0}
     OmegaConf.save(cfg, run / ".hydra" / "config.yaml")
     params = ship_params(cfg)
     export_policy(PursuitController(params, over_ground=True), params.max_rate,
                   run / "policy.pt", observation_layout(params))
+    return run
+
+
+def captured_figures(monkeypatch) -> list:
+    """The figures the plot functions save, in order (they are still written)."""
     figures = []
     save = plots._save
     monkeypatch.setattr(plots, "_save", lambda fig, path: (figures.append(fig), save(fig, path))[1])
+    return figures
+
+
+def test_success_map_titles_do_not_overlap(tmp_path, monkeypatch):
+    """Under a current the panels' labels are the longest ("2 m/s current to the south"):
+    side by side, no two titles of a row may share a pixel."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    run = make_fake_current_run(tmp_path / "run")
+    figures = captured_figures(monkeypatch)
     plots.plot_success_map(run, grid=4)
     (fig,) = figures
     canvas = FigureCanvasAgg(fig)
@@ -157,6 +170,27 @@ def test_success_map_titles_do_not_overlap(tmp_path, monkeypatch):
         boxes = sorted((ax.title.get_window_extent(renderer) for ax in row), key=lambda b: b.x0)
         for left, right in zip(boxes[:-1], boxes[1:], strict=True):
             assert left.x1 < right.x0, f"titles overlap: {left} and {right}"
+
+
+def test_greedy_trajectories_draw_each_episodes_current(tmp_path, monkeypatch):
+    """Under a current each start gets a cyan arrow from the ship along its episode's current,
+    60 m long at 2 m/s; a start in still water gets none."""
+    from matplotlib.text import Annotation
+
+    run = make_fake_current_run(tmp_path / "run")
+    # x, y, theta, theta_dot, current_x, current_y
+    starts = [[200.0, 300.0, 0.0, 0.0, 1.0, 0.0], [600.0, 200.0, 1.0, 0.0, 0.0, -2.0],
+              [400.0, 700.0, 2.0, 0.0, 0.0, 0.0]]
+    figures = captured_figures(monkeypatch)
+    plots.plot_greedy_trajectories(run, starts=starts)
+    (fig,) = figures
+    arrows = sorted(
+        (a.xyann, a.xy) for a in fig.axes[0].texts
+        if isinstance(a, Annotation) and a.arrow_patch is not None
+        and tuple(a.arrow_patch.get_edgecolor()) == (0.0, 1.0, 1.0, 1.0))
+    assert arrows == [((200.0, 300.0), (230.0, 300.0)), ((600.0, 200.0), (600.0, 140.0))]
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert "the episode's current (60 m: 2 m/s)" in labels
 
 
 def test_smooth_is_a_trailing_mean():

@@ -37,7 +37,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from scipy import stats
 
-from shiprl.analysis.render import draw_field, draw_gates, draw_ship
+from shiprl.analysis.render import draw_current, draw_field, draw_gates, draw_ship
 from shiprl.analysis.report import is_multirun, job_dirs
 from shiprl.envs.dynamics import ShipParams
 from shiprl.envs.rewards import RewardParams
@@ -269,8 +269,13 @@ def plot_greedy_trajectories(run_dir, out=None, starts=None) -> Path:
         draw_ship(ax, start, params, color=colour)
         if random_course:
             draw_gates(ax, result.courses[i], color=colour, lw=3)
+        if params.has_current:  # the episode's current (start columns 5-6)
+            draw_current(ax, start[:2], start[4:6], params)
     handles = [Patch(color=c, label=f"{o.replace('_', ' ')}: {int((result.outcome == o).sum())}")
                for o, c in OUTCOME_COLOURS.items()]
+    if params.has_current:
+        handles.append(Patch(color="cyan", label="the episode's current "
+                             f"(60 m: {params.current.max_speed:g} m/s)"))
     ax.legend(handles=handles, loc="lower right")
     ax.set_title(f"{_title(info)}: greedy policy from {len(result)} starts")
     return _save(fig, Path(out) if out else run_dir / "greedy_trajectories.png")
@@ -336,11 +341,7 @@ def plot_success_map(run_dir, out=None, grid: int = MAP_GRID) -> Path | None:
             ax.imshow(rgba, origin="lower", extent=(0, size, 0, size), interpolation="nearest")
             draw_gates(ax, fixed_course(params).numpy(), color="white", lw=3)
             draw_ship(ax, (0.1 * size, 0.1 * size, heading), params, color="white")
-            if current != (0.0, 0.0):
-                ax.annotate("", xy=(0.9 * size + 60 * current[0] / params.current.max_speed,
-                                    0.12 * size + 60 * current[1] / params.current.max_speed),
-                            xytext=(0.9 * size, 0.12 * size),
-                            arrowprops={"arrowstyle": "-|>", "color": "cyan", "lw": 2})
+            draw_current(ax, (0.9 * size, 0.12 * size), current, params)
             rate = float((outcome[col] == PASSED).mean())
             # two lines: four panels side by side leave no room for one long title each
             ax.set_title(f"{label}: {rate:.0%} passed\n{name}", fontsize=9)

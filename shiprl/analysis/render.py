@@ -55,6 +55,18 @@ def draw_ship(ax, state, params: ShipParams, color="black") -> None:
     )
 
 
+def draw_current(ax, at, current, params: ShipParams, color="cyan") -> None:
+    """An arrow from ``at`` (x, y) along the water current (c_x, c_y), 60 m long at
+    ``params.current.max_speed`` (shorter for a slower current; nothing for none)."""
+    cx, cy = float(current[0]), float(current[1])
+    if cx == 0.0 and cy == 0.0:
+        return
+    scale = 60.0 / params.current.max_speed
+    x, y = float(at[0]), float(at[1])
+    ax.annotate("", xy=(x + scale * cx, y + scale * cy), xytext=(x, y),
+                arrowprops={"arrowstyle": "-|>", "color": color, "lw": 2})
+
+
 def render_field(params: ShipParams, paths, state=None, size_px: int = 400) -> np.ndarray:
     """An RGB image ``[size_px, size_px, 3]`` uint8 of the field, gate, paths and the ship."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
