@@ -193,6 +193,36 @@ def test_greedy_trajectories_draw_each_episodes_current(tmp_path, monkeypatch):
     assert "the episode's current (60 m: 2 m/s)" in labels
 
 
+def test_random_course_trajectories_name_each_episodes_outcome(tmp_path, monkeypatch):
+    """On random courses each episode has its own colour, none an outcome's, and the legend
+    says per course what happened: a path coloured like "out of bounds" must not pass."""
+    from matplotlib.colors import to_hex
+
+    from shiprl.training.export import export_policy
+    from shiprl.validation import ship_params
+
+    run = make_fake_run(tmp_path / "run", init="random", max_steps=3000)
+    cfg = OmegaConf.load(run / ".hydra" / "config.yaml")
+    cfg.env.course = {"name": "random", "num_gates": 3}
+    OmegaConf.save(cfg, run / ".hydra" / "config.yaml")
+    params = ship_params(cfg)
+    export_policy(PursuitController(params), params.max_rate, run / "policy.pt",
+                  observation_layout(params))
+    figures = captured_figures(monkeypatch)
+    plots.plot_greedy_trajectories(run)
+    (fig,) = figures
+    ax = fig.axes[0]
+    path_colours = {to_hex(line.get_color()) for line in ax.get_lines()[1:]}  # [0]: the border
+    assert len(path_colours) == 4
+    assert path_colours.isdisjoint(to_hex(c) for c in plots.OUTCOME_COLOURS.values())
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert [label.split(":")[0] for label in labels] == ["course 1", "course 2", "course 3",
+                                                         "course 4"]
+    # The first start is the paper's fixed start; the pursuit passes all 3 gates of the
+    # course drawn for it (the figure's courses are drawn with a fixed seed).
+    assert labels[0] == "course 1: passed, 3 of 3 gates"
+
+
 def test_smooth_is_a_trailing_mean():
     np.testing.assert_allclose(plots.smooth([0, 2, 4, 6], window=2), [0, 1, 3, 5])
 

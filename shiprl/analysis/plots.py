@@ -60,6 +60,8 @@ SIZES = {  # inches at DPI; the multirun figure is 4 inches tall per init
 EPISODE_COLUMNS = ("episode", "frames", "return", "length", "success", "out_of_bounds",
                    "timed_out")
 OUTCOME_COLOURS = {PASSED: "tab:blue", OUT_OF_BOUNDS: "tab:red", TIMED_OUT: "tab:orange"}
+# Random courses: one colour per episode (its path and its gates), none of them an outcome's
+COURSE_COLOURS = ("tab:purple", "tab:green", "tab:brown", "tab:pink")
 HEADINGS = (("N", 0.0), ("E", math.pi / 2), ("S", -math.pi), ("W", -math.pi / 2))
 ALGO_COLOURS = {"ddpg": "tab:blue", "naf": "tab:orange", "td3": "tab:green", "sac": "tab:purple"}
 # The success map rolls out 4 x MAP_GRID^2 ships through a 2 x 200 x 200 policy network: its
@@ -255,8 +257,8 @@ def plot_greedy_trajectories(run_dir, out=None, starts=None) -> Path:
     starts = torch.as_tensor(starts, dtype=torch.float32)
     starts = starts.reshape(-1, starts.shape[-1] if starts.dim() > 1 else 4)
     random_course = params.course.name == "random"
-    if random_course:
-        starts = starts[:4]  # each episode has its own gates: a few keep the figure readable
+    if random_course:  # each episode has its own gates: a few keep the figure readable
+        starts = starts[:len(COURSE_COLOURS)]
     with one_cpu_thread():
         result = rollout(policy, starts, params, reward, record_paths=True)
     fig = _figure("greedy_trajectories")
@@ -264,15 +266,22 @@ def plot_greedy_trajectories(run_dir, out=None, starts=None) -> Path:
     draw_field(ax, params)
     for i, (start, outcome, path) in enumerate(zip(result.starts, result.outcome, result.paths,
                                                    strict=True)):
-        colour = OUTCOME_COLOURS[str(outcome)] if not random_course else f"C{i}"
+        colour = COURSE_COLOURS[i] if random_course else OUTCOME_COLOURS[str(outcome)]
         ax.plot(path[:, 0], path[:, 1], color=colour, lw=1.5)
         draw_ship(ax, start, params, color=colour)
         if random_course:
             draw_gates(ax, result.courses[i], color=colour, lw=3)
         if params.has_current:  # the episode's current (start columns 5-6)
             draw_current(ax, start[:2], start[4:6], params)
-    handles = [Patch(color=c, label=f"{o.replace('_', ' ')}: {int((result.outcome == o).sum())}")
-               for o, c in OUTCOME_COLOURS.items()]
+    if random_course:  # the legend names each episode's outcome: its colour is not one
+        handles = [Patch(color=COURSE_COLOURS[i], label=f"course {i + 1}: "
+                         f"{str(o).replace('_', ' ')}, {n} of {len(course)} gates")
+                   for i, (o, n, course) in enumerate(zip(result.outcome, result.gates_passed,
+                                                          result.courses, strict=True))]
+    else:
+        handles = [Patch(color=c, label=f"{o.replace('_', ' ')}: "
+                         f"{int((result.outcome == o).sum())}")
+                   for o, c in OUTCOME_COLOURS.items()]
     if params.has_current:
         handles.append(Patch(color="cyan", label="the episode's current "
                              f"(60 m: {params.current.max_speed:g} m/s)"))
