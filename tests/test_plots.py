@@ -128,20 +128,26 @@ def test_success_grid_counts_outcomes():
     assert (outcome[:, 0, 0] != "passed").all()
 
 
-def make_fake_current_run(path: Path) -> Path:
-    """A fake run under a current of up to 2 m/s whose policy is the course-over-ground
-    pursuit, exported with the current task's observation layout."""
+def make_fake_task_run(path: Path, max_steps: int = MAX_STEPS, **env) -> Path:
+    """A fake run of another task (``env`` keys such as ``current`` or ``course`` added to its
+    config) whose policy is the course-over-ground pursuit (the heading pursuit without a
+    current), exported with that task's observation layout."""
     from shiprl.training.export import export_policy
     from shiprl.validation import ship_params
 
-    run = make_fake_run(path, init="random")
+    run = make_fake_run(path, init="random", max_steps=max_steps)
     cfg = OmegaConf.load(run / ".hydra" / "config.yaml")
-    cfg.env.current = {"max_speed": 2.0}
+    cfg.env.update(env)
     OmegaConf.save(cfg, run / ".hydra" / "config.yaml")
     params = ship_params(cfg)
-    export_policy(PursuitController(params, over_ground=True), params.max_rate,
+    export_policy(PursuitController(params, over_ground=params.has_current), params.max_rate,
                   run / "policy.pt", observation_layout(params))
     return run
+
+
+def make_fake_current_run(path: Path) -> Path:
+    """A fake run under a current of up to 2 m/s (see :func:`make_fake_task_run`)."""
+    return make_fake_task_run(path, current={"max_speed": 2.0})
 
 
 def captured_figures(monkeypatch) -> list:
@@ -198,16 +204,8 @@ def test_random_course_trajectories_name_each_episodes_outcome(tmp_path, monkeyp
     says per course what happened: a path coloured like "out of bounds" must not pass."""
     from matplotlib.colors import to_hex
 
-    from shiprl.training.export import export_policy
-    from shiprl.validation import ship_params
-
-    run = make_fake_run(tmp_path / "run", init="random", max_steps=3000)
-    cfg = OmegaConf.load(run / ".hydra" / "config.yaml")
-    cfg.env.course = {"name": "random", "num_gates": 3}
-    OmegaConf.save(cfg, run / ".hydra" / "config.yaml")
-    params = ship_params(cfg)
-    export_policy(PursuitController(params), params.max_rate, run / "policy.pt",
-                  observation_layout(params))
+    run = make_fake_task_run(tmp_path / "run", max_steps=3000,
+                             course={"name": "random", "num_gates": 3})
     figures = captured_figures(monkeypatch)
     plots.plot_greedy_trajectories(run)
     (fig,) = figures

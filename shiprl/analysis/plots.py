@@ -37,7 +37,14 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from scipy import stats
 
-from shiprl.analysis.render import draw_current, draw_field, draw_gates, draw_ship
+from shiprl.analysis.render import (
+    CURRENT_ARROW_M,
+    CURRENT_COLOUR,
+    draw_current,
+    draw_field,
+    draw_gates,
+    draw_ship,
+)
 from shiprl.analysis.report import is_multirun, job_dirs
 from shiprl.envs.dynamics import ShipParams
 from shiprl.envs.rewards import RewardParams
@@ -283,8 +290,8 @@ def plot_greedy_trajectories(run_dir, out=None, starts=None) -> Path:
                          f"{int((result.outcome == o).sum())}")
                    for o, c in OUTCOME_COLOURS.items()]
     if params.has_current:
-        handles.append(Patch(color="cyan", label="the episode's current "
-                             f"(60 m: {params.current.max_speed:g} m/s)"))
+        handles.append(Patch(color=CURRENT_COLOUR, label="the episode's current "
+                             f"({CURRENT_ARROW_M:g} m: {params.current.max_speed:g} m/s)"))
     ax.legend(handles=handles, loc="lower right")
     ax.set_title(f"{_title(info)}: greedy policy from {len(result)} starts")
     return _save(fig, Path(out) if out else run_dir / "greedy_trajectories.png")

@@ -55,13 +55,17 @@ def draw_ship(ax, state, params: ShipParams, color="black") -> None:
     )
 
 
-def draw_current(ax, at, current, params: ShipParams, color="cyan") -> None:
-    """An arrow from ``at`` (x, y) along the water current (c_x, c_y), 60 m long at
-    ``params.current.max_speed`` (shorter for a slower current; nothing for none)."""
+CURRENT_COLOUR = "cyan"  # the water current's arrows (figures and their legends)
+CURRENT_ARROW_M = 60.0  # an arrow's length in metres at the task's fastest current
+
+
+def draw_current(ax, at, current, params: ShipParams, color=CURRENT_COLOUR) -> None:
+    """An arrow from ``at`` (x, y) along the water current (c_x, c_y), CURRENT_ARROW_M long
+    at ``params.current.max_speed`` (shorter for a slower current; nothing for none)."""
     cx, cy = float(current[0]), float(current[1])
     if cx == 0.0 and cy == 0.0:
         return
-    scale = 60.0 / params.current.max_speed
+    scale = CURRENT_ARROW_M / params.current.max_speed
     x, y = float(at[0]), float(at[1])
     ax.annotate("", xy=(x + scale * cx, y + scale * cy), xytext=(x, y),
                 arrowprops={"arrowstyle": "-|>", "color": color, "lw": 2})
