@@ -165,3 +165,22 @@ def test_a_learner_on_a_prior_gets_a_row_apart_from_the_plain_learner():
                                "task": {"current_max_speed": 2.0, "course": "paper"}})
     assert plain.key == older.key == ("naf", "random")
     assert residual.key == ("naf + cog_pursuit", "random, current 2 m/s")
+
+
+def test_the_report_names_the_software_and_processor_of_each_group_of_jobs(tmp_path):
+    avx2 = {"python": "3.11.7", "torch": "2.13.0+cpu", "torchrl": "0.15.0",
+            "tensordict": "0.15.7", "numpy": "2.4.6", "gymnasium": "1.4.0",
+            "hydra-core": "1.3.8", "machine": "x86_64", "cpu": "AMD EPYC",
+            "cpu_capability": "AVX2", "cuda": None}
+    avx512 = {**avx2, "cpu_capability": "AVX512", "cpu": "Intel Xeon"}
+    jobs = [{**j, "summary": {**j["summary"], "provenance": p}}
+            for j, p in zip(JOBS[:3], (avx2, avx512, avx2), strict=True)]
+    folder = make_fake_multirun(tmp_path / "m", jobs + JOBS[3:4])  # the last one older
+    text = report.build_report(folder, baselines=False)
+    computed = text[text.index("Computed with: "):]
+    assert ("x86_64 AMD EPYC (torch CPU kernels: AVX2) (jobs 0, 2)" in computed
+            and "x86_64 Intel Xeon (torch CPU kernels: AVX512) (jobs 1)" in computed
+            and "not recorded (older runs) (jobs 3)" in computed)
+    assert "torch 2.13.0+cpu, torchrl 0.15.0, tensordict 0.15.7" in computed
+    one = report.build_report(make_fake_multirun(tmp_path / "one", jobs[:1]), baselines=False)
+    assert "Computed with: python 3.11.7, torch 2.13.0+cpu" in one and "(jobs" not in one

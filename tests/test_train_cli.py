@@ -107,6 +107,28 @@ def test_same_seed_gives_the_same_metrics(tmp_path):
     assert (a / "episodes.csv").read_text() != (c / "episodes.csv").read_text()
 
 
+def test_summary_records_the_versions_and_the_cpu_kernels_the_run_used(tmp_path):
+    """A seed's run differs across torch's CPU kernel sets (README, "Two commands"), so the
+    summary must say which one ran: here torch is told to use its generic kernels, in a fresh
+    interpreter (the preloaded test server has chosen its kernels already)."""
+    import tensordict
+    import torchrl
+
+    run_dir = tmp_path / "generic"
+    env = {**os.environ, "ATEN_CPU_CAPABILITY": "default", "PYTHONWARNINGS": "ignore"}
+    result = subprocess.run([sys.executable, "-m", "shiprl", *TINY, "trainer.figures=false",
+                             f"hydra.run.dir={run_dir}"], cwd=tmp_path, env=env,
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    made = json.loads((run_dir / "summary.json").read_text())["provenance"]
+    assert made["cpu_capability"] == "DEFAULT"
+    assert (made["torch"], made["torchrl"], made["tensordict"]) == (
+        torch.__version__, torchrl.__version__, tensordict.__version__)
+    assert made["python"] == ".".join(map(str, sys.version_info[:3]))
+    assert made["cuda"] == (torch.cuda.get_device_name() if torch.cuda.is_available() else None)
+    assert made["cpu"]
+
+
 def test_resume_continues_frames_and_metrics_without_lost_or_repeated_rows(tmp_path):
     run_dir = train(tmp_path, "run")
     first = read_rows(run_dir / "episodes.csv")

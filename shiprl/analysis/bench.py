@@ -37,7 +37,6 @@ Section ``train``: end-to-end training throughput of each learner.
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
 import time
 from collections.abc import Callable
@@ -46,6 +45,7 @@ import torch
 
 from shiprl.envs.dynamics import ShipParams, transition
 from shiprl.envs.ship_env import ShipSteeringEnv
+from shiprl.provenance import describe
 
 SECTIONS: dict[str, Callable[[argparse.Namespace], None]] = {}
 DEFAULT_SIZES = (1, 16, 1024, 65536, 1 << 20)
@@ -632,12 +632,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
-    import tensordict
-    import torchrl
-
-    print(f"# shiprl.bench: torch {torch.__version__}, torchrl {torchrl.__version__}, "
-          f"tensordict {tensordict.__version__}, python {platform.python_version()}, "
-          f"{platform.machine()} {platform.processor() or ''}".rstrip())
+    print(f"# shiprl.bench: {describe()}")
     print(f"# torch threads: {torch.get_num_threads()} (--threads), sizes {args.sizes}, "
           f"repeats {args.repeats}")
     print()

@@ -32,6 +32,7 @@ from shiprl.evaluation.evaluate import (
     load_run_config,
 )
 from shiprl.evaluation.rollout import wilson_interval
+from shiprl.provenance import describe
 from shiprl.training.trainer import evaluation_starts
 from shiprl.validation import reward_params, ship_params
 
@@ -341,6 +342,20 @@ def markdown_table(rows: list[Row]) -> str:
     return "\n".join(lines)
 
 
+def provenance_note(jobs: list[Job]) -> str:
+    """Which software and processor computed the jobs (``summary.json``'s ``provenance``),
+    one entry per distinct combination: a seed's run differs across them."""
+    groups: dict[str, list[str]] = {}
+    for job in jobs:
+        info = job.summary.get("provenance")
+        label = describe(info) if isinstance(info, dict) else "not recorded (older runs)"
+        groups.setdefault(label, []).append(job.path.name)
+    if len(groups) == 1:
+        return f"Computed with: {next(iter(groups))}."
+    return "Computed with: " + "; ".join(
+        f"{label} (jobs {', '.join(sorted(names))})" for label, names in groups.items()) + "."
+
+
 def build_report(
     folder: str | Path, baselines: bool = True, num_starts: int | None = None,
     start_seed: int | None = None,
@@ -364,6 +379,7 @@ def build_report(
         rows = sorted(rows + extra, key=lambda r: r.init)  # stable: learners, then baselines
         note += " Baseline rows, evaluated now: " + "; ".join(
             f"{init}: {text}" for init, text in used.items()) + "."
+    note += " " + provenance_note(jobs)
     missing = unfinished_jobs(folder)
     if missing:
         note += f" Left out, no summary.json yet: jobs {', '.join(missing)}."

@@ -34,6 +34,7 @@ from shiprl.algorithms import ALGORITHMS, Algorithm
 from shiprl.envs import RewardParams, ShipParams, ShipSteeringEnv, sample_starts
 from shiprl.envs.task import observation_layout, sample_currents
 from shiprl.evaluation.rollout import rollout, success_by_current, summarize
+from shiprl.provenance import provenance
 from shiprl.training.compile import compile_policy
 from shiprl.training.export import export_policy
 from shiprl.training.hooks import (
@@ -428,6 +429,7 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
         "wall_time_s": graph.clock.elapsed(),
         "threads": cfg.threads,
         "device": str(graph.learner.device),
+        "provenance": provenance(),  # versions and processor: a seed's run differs across them
     }
     (run_dir / "summary.json").write_text(json.dumps(_no_nan(summary), indent=2) + "\n")
     OmegaConf.save(cfg, run_dir / "config.yaml")
