@@ -167,6 +167,7 @@ class NAFConfig(AlgoConfig):
     lr: float = 1e-3
     final_init: float = 3e-4
     log_diag_clamp: float = 5.0
+    mu_squash: str = "tanh"
     mu_bound: float | None = None
     mu_bound_coef: float = 1.0
     clip_grad_norm: float | None = 1.0

@@ -170,18 +170,36 @@ class DDPGCritic(nn.Module):
         return self.head(h)
 
 
+MU_SQUASHES = ("tanh", "clip")
+
+
 class NAFNetwork(nn.Module):
-    """One Q network with heads V(s), mu(s) (tanh) and the log-diagonal of L(s).
+    """One Q network with heads V(s), mu(s) and the log-diagonal of L(s).
 
     Q(s, a) = V(s) - 1/2 (a - mu)^T P (a - mu), P = L L^T, with L lower-triangular with exp
     on its diagonal; a and mu in normalised units. The action is one-dimensional here, so
     L is 1 x 1 and P = exp(2 * log_diag); the log-diagonal is clamped to
     [-log_diag_clamp, log_diag_clamp] so P cannot blow up.
+
+    ``mu_squash`` says how mu's head keeps the greedy action within the rate bound:
+
+    - ``"tanh"`` (Gu et al.'s form): mu = tanh(head). Where the best action is at the bound,
+      the head can grow until tanh saturates and its gradient is gone for good (a greedy
+      policy stuck at one bound everywhere: README, "Saturated tanh outputs").
+    - ``"clip"``: mu = the head itself, unbounded, and the greedy action is clip(mu, -1, 1).
+      With one action dimension Q is a concave parabola in a, so that clipped mu is exactly
+      the best action within the bound, and the state's value, the target's V(s'), is Q at
+      it: V - 1/2 P (clip(mu) - mu)^2 (at mu itself where mu is within the bound). The
+      gradient of Q with respect to the head, P (a - mu), never vanishes.
     """
 
     def __init__(self, params: ShipParams, hidden=(200, 200), features: str = "state",
-                 final_init: float = 3e-4, log_diag_clamp: float = 5.0):
+                 final_init: float = 3e-4, log_diag_clamp: float = 5.0,
+                 mu_squash: str = "tanh"):
         super().__init__()
+        if mu_squash not in MU_SQUASHES:
+            raise ValueError(f"mu_squash={mu_squash!r} is invalid: expected one of "
+                             f"{MU_SQUASHES}")
         self.features = StateFeatures(params, features)
         self.body = _mlp([self.features.out_features, *hidden])
         self.value_head = _small_uniform(nn.Linear(hidden[-1], 1), final_init)
@@ -189,23 +207,37 @@ class NAFNetwork(nn.Module):
         self.log_diag_head = _small_uniform(nn.Linear(hidden[-1], 1), final_init)
         self.max_rate = params.max_rate
         self.log_diag_clamp = log_diag_clamp
+        self.mu_squash = mu_squash
 
     def raw_heads(self, state: torch.Tensor):
-        """(V [..., 1], mu's pre-activation [..., 1] (mu = tanh of it), L [..., 1, 1])."""
+        """(V [..., 1], mu's pre-activation [..., 1] (the head), L [..., 1, 1])."""
         h = self.body(self.features(state))
         log_diag = self.log_diag_head(h).clamp(-self.log_diag_clamp, self.log_diag_clamp)
         return self.value_head(h), self.mu_head(h), torch.exp(log_diag).unsqueeze(-1)
 
+    def centre(self, mu_preact: torch.Tensor) -> torch.Tensor:
+        """The centre of Q's parabola in a, normalised: tanh(head), or the head (clip)."""
+        return torch.tanh(mu_preact) if self.mu_squash == "tanh" else mu_preact
+
     def heads(self, state: torch.Tensor):
-        """(V [..., 1], mu [..., 1] normalised, L [..., 1, 1])."""
+        """(the state's value max_a Q(s, a) [..., 1], the greedy action [..., 1] normalised,
+        L [..., 1, 1]); with ``clip``, both taken within the rate bound."""
         value, mu_preact, lower = self.raw_heads(state)
-        return value, torch.tanh(mu_preact), lower
+        if self.mu_squash == "tanh":
+            return value, torch.tanh(mu_preact), lower
+        greedy = mu_preact.clamp(-1.0, 1.0)
+        return value - 0.5 * advantage_quadratic(greedy - mu_preact, lower), greedy, lower
 
     def forward(self, state: torch.Tensor, action: torch.Tensor):
-        """(Q, V, mu in rad/s, L, mu's pre-activation) for state-action pairs."""
+        """(Q, the state's value, the greedy action in rad/s, L, mu's pre-activation) for
+        state-action pairs."""
         value, mu_preact, lower = self.raw_heads(state)
-        mu = torch.tanh(mu_preact)
+        mu = self.centre(mu_preact)
         q = value - 0.5 * advantage_quadratic(action / self.max_rate - mu, lower)
+        if self.mu_squash == "clip":
+            greedy = mu.clamp(-1.0, 1.0)
+            value = value - 0.5 * advantage_quadratic(greedy - mu, lower)
+            mu = greedy
         return q, value, mu * self.max_rate, lower, mu_preact
 
 

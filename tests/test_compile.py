@@ -124,12 +124,14 @@ def test_fused_sac_losses_bootstrap_only_non_terminal_states():
     torch.testing.assert_close(fused["loss_qvalue"].detach(), expected, rtol=1e-5, atol=1e-6)
 
 
-@pytest.mark.parametrize("task", ["gate", "current", "slalom"])
-def test_fused_naf_losses_are_naf_loss_bit_for_bit(task):
+@pytest.mark.parametrize(("task", "mu_squash"), [("gate", "tanh"), ("current", "tanh"),
+                                                 ("slalom", "tanh"), ("gate", "clip")])
+def test_fused_naf_losses_are_naf_loss_bit_for_bit(task, mu_squash):
     """The same values and gradients as NAFLoss exactly (not within a tolerance), with the
     mu bound active, terminal and non-terminal next states, actions away from mu and targets
     that differ from the parameters: so a NAF run is the run NAFLoss would have made."""
-    cfg = compose_config(["algo=naf", f"task={task}", "algo.mu_bound=1e-6"])
+    cfg = compose_config(["algo=naf", f"task={task}", "algo.mu_bound=1e-6",
+                          f"algo.mu_squash={mu_squash}"])
     params = ship_params(cfg)
     torch.manual_seed(0)
     learner = ALGORITHMS["naf"](cfg.algo, cfg.exploration, params)
@@ -157,19 +159,37 @@ def test_fused_naf_losses_are_naf_loss_bit_for_bit(task):
         assert torch.equal(p.grad, grad)
 
 
-def test_fused_naf_target_is_the_reward_at_terminal_states():
+@pytest.mark.parametrize("mu_squash", ["tanh", "clip"])
+def test_fused_naf_target_is_the_reward_at_terminal_states(mu_squash):
     """y = r where the next state is terminal, r + gamma V'(s') elsewhere, V' from the
-    target parameters (computed here with NAFNetwork itself)."""
-    _, learner, batch = _setup("naf")
+    target parameters: computed here with NAFNetwork itself (tanh) or as the largest Q' over
+    actions within the bound (clip, a brute-force search, the target's mu head scaled so that
+    it lies beyond the bound in many states)."""
+    cfg = compose_config(["algo=naf", f"algo.mu_squash={mu_squash}"])
+    _, _, batch = _setup("naf")
+    torch.manual_seed(0)
+    learner = ALGORITHMS["naf"](cfg.algo, cfg.exploration, ship_params(cfg))
     batch[("next", "terminated")][:128] = True
     with torch.no_grad():
         for target in learner.loss.target_q_network_params.values(True, True):
             target.mul_(2.0)
+        if mu_squash == "clip":
+            for name in ("weight", "bias"):
+                learner.loss.target_q_network_params["module", "net", "mu_head", name].mul_(
+                    1000.0)
     fused = learner.compute_losses(batch.clone())
     reward = batch[("next", "reward")].squeeze(-1)
+    nxt = batch[("next", "observation")]
     with torch.no_grad(), learner.loss.target_q_network_params.to_module(
             learner.loss.q_network):
-        next_value = learner.net.heads(batch[("next", "observation")])[0].squeeze(-1)
+        if mu_squash == "tanh":
+            next_value = learner.net.heads(nxt)[0].squeeze(-1)
+        else:
+            mu_preact = learner.net.raw_heads(nxt)[1]
+            assert 20 <= int((mu_preact.abs() > 1).sum()) <= 236
+            grid = torch.linspace(-1, 1, 4001) * learner.net.max_rate
+            next_value = torch.stack([learner.net(nxt, torch.full_like(mu_preact, a))[0]
+                                      for a in grid.tolist()], -1).amax(-1).squeeze(-1)
     expected = torch.cat((reward[:128], reward[128:] + 0.99 * next_value[128:]))
     assert float(next_value.abs().max()) > 0
     torch.testing.assert_close(fused["target_value"], expected.mean())

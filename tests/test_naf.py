@@ -20,9 +20,10 @@ PARAMS = ShipParams()
 GAMMA = 0.99
 
 
-def make_loss(seed: int = 0, **kwargs) -> tuple[NAFNetwork, NAFLoss]:
+def make_loss(seed: int = 0, mu_squash: str = "tanh", **kwargs) -> tuple[NAFNetwork, NAFLoss]:
     torch.manual_seed(seed)
-    net = NAFNetwork(PARAMS, final_init=0.3)  # larger heads than the paper's, to be visible
+    # larger heads than the paper's, to be visible
+    net = NAFNetwork(PARAMS, final_init=0.3, mu_squash=mu_squash)
     q = TensorDictModule(NAFQValue(net), in_keys=["observation", "action"],
                          out_keys=["state_action_value", "state_value", "loc", "loc_preact"])
     loss = NAFLoss(q, **kwargs)
@@ -154,6 +155,78 @@ def test_a_saturated_mu_recovers_only_with_the_bound(mu_bound):
         assert float(preact.max()) < 3.5
 
 
+def _clip_net_with_mu_beyond_the_bound() -> NAFNetwork:
+    """A ``clip`` network whose mu head lies beyond the rate bound in many states."""
+    net, _ = make_loss(mu_squash="clip")
+    with torch.no_grad():
+        net.mu_head.weight.mul_(5.0)
+    return net
+
+
+def test_clip_gives_the_best_action_and_value_within_the_bound():
+    """Checked against a brute-force search over 4001 actions in the bound: the greedy
+    action is Q's argmax there and the state's value its maximum, also where mu is beyond
+    the bound (where the unclipped V would overstate the value)."""
+    net = _clip_net_with_mu_beyond_the_bound()
+    states = random_states(64)
+    with torch.no_grad():
+        value, greedy, _ = net.heads(states)
+        raw_v, mu_preact, _ = net.raw_heads(states)
+        grid = torch.linspace(-1.0, 1.0, 4001)
+        q = torch.stack([net(states, torch.full((64, 1), a * PARAMS.max_rate))[0]
+                         for a in grid.tolist()], dim=-1).squeeze(1)  # [64, 4001]
+    outside = mu_preact.abs().squeeze(-1) > 1.0
+    assert 10 <= int(outside.sum()) <= 54  # both kinds of states are checked
+    best = q.max(dim=-1)
+    torch.testing.assert_close(value.squeeze(-1), best.values, rtol=1e-5, atol=1e-5)
+    assert float((greedy.squeeze(-1) - grid[best.indices]).abs().max()) <= 5e-4
+    assert bool((raw_v.squeeze(-1)[outside] > value.squeeze(-1)[outside] + 1e-4).all())
+    q_greedy, v, action, _, _ = net(states, greedy * PARAMS.max_rate)
+    torch.testing.assert_close(q_greedy, value)
+    torch.testing.assert_close(v, value)
+    torch.testing.assert_close(action, greedy * PARAMS.max_rate)
+
+
+def test_the_clip_target_bootstraps_the_value_within_the_bound():
+    """y = r + gamma max_{|a| <= 1} Q'(s', a), the maximum found by brute force."""
+    net = _clip_net_with_mu_beyond_the_bound()
+    q = TensorDictModule(NAFQValue(net), in_keys=["observation", "action"],
+                         out_keys=["state_action_value", "state_value", "loc", "loc_preact"])
+    loss = NAFLoss(q)
+    loss.make_value_estimator(gamma=GAMMA)
+    data = batch(32, truncated=True, reward=0.5)
+    target = loss.value_estimator.value_estimate(
+        data, target_params=loss.target_q_network_params).squeeze(-1)
+    nxt = data["next", "observation"]
+    with torch.no_grad():
+        best = torch.stack([net(nxt, torch.full((32, 1), a * PARAMS.max_rate))[0]
+                            for a in torch.linspace(-1, 1, 4001).tolist()], -1).amax(-1)
+    torch.testing.assert_close(target, 0.5 + GAMMA * best.squeeze(-1), rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("mu_squash", ["tanh", "clip"])
+def test_only_clip_keeps_the_gradient_of_a_mu_far_beyond_the_bound(mu_squash):
+    """mu's head at 10 and every replayed action at -1: tanh's gradient there is about
+    8e-9 of the clip form's, whose gradient P (a - mu) does not vanish."""
+    net, loss = make_loss(mu_squash=mu_squash)
+    with torch.no_grad():
+        net.mu_head.weight.zero_()
+        net.mu_head.bias.fill_(10.0)
+    data = batch(64, reward=0.0)
+    data["action"] = torch.full((64, 1), -PARAMS.max_rate)
+    loss(data)["loss_value"].backward()
+    grad = float(loss.q_network_params["module", "net", "mu_head", "bias"].grad.abs())
+    if mu_squash == "tanh":
+        assert grad < 1e-6
+    else:
+        assert grad > 1e-2
+
+
+def test_mu_squash_must_be_tanh_or_clip():
+    with pytest.raises(ValueError, match="mu_squash='sigmoid' is invalid"):
+        NAFNetwork(PARAMS, mu_squash="sigmoid")
+
+
 @pytest.mark.parametrize("bad", [0.0, -1.0])
 def test_mu_bound_must_be_positive(bad):
     with pytest.raises(ValueError, match="mu_bound"):
@@ -206,3 +279,19 @@ def test_multi_step_estimators_are_refused_over_single_transition_replay(value_t
     _, loss = make_loss()
     with pytest.raises(NotImplementedError, match="single-transition replay"):
         loss.make_value_estimator(getattr(ValueEstimators, value_type), gamma=GAMMA)
+
+
+def test_an_exported_clip_policy_is_the_clipped_head_in_rad_per_s(tmp_path):
+    """policy.pt of a ``clip`` NAF: clip(mu's head, -1, 1) * max_rate, loaded with torch
+    alone, also in the states where the head is beyond the bound."""
+    from shiprl.models import NAFPolicy
+    from shiprl.training.export import export_policy
+
+    net = _clip_net_with_mu_beyond_the_bound()
+    path = export_policy(NAFPolicy(net), PARAMS.max_rate, tmp_path / "policy.pt")
+    states = random_states(64)
+    with torch.no_grad():
+        head = net.raw_heads(states)[1]
+    action = torch.jit.load(str(path))(states)
+    assert int((head.abs() > 1).sum()) >= 10
+    torch.testing.assert_close(action, head.clamp(-1, 1) * PARAMS.max_rate)

@@ -175,6 +175,7 @@ BAD_VALUES = [
     ("algo.lr=-0.001", "algo.lr=-0.001 is invalid"),
     ("algo=td3 algo.actor_lr=-0.001", "algo.actor_lr=-0.001 is invalid"),
     ("algo.mu_bound=0", "algo.mu_bound=0.0 is invalid"),
+    ("algo.mu_squash=sigmoid", "algo.mu_squash='sigmoid' is invalid: expected one of tanh, clip"),
     ("algo.prior=random", "algo.prior='random' is invalid"),
     ("algo=ddpg algo.actor_bound=-3", "algo.actor_bound=-3.0 is invalid"),
     ("trainer.early_stop.target_success=0.97 eval.every_frames=0",

@@ -13,5 +13,6 @@ hidden: [200, 200]           # hidden layers (ReLU) shared by the V, mu and L he
 lr: 1.0e-3                   # learning rate (Adam)
 final_init: 3.0e-4           # uniform init bound of the heads' last layers
 log_diag_clamp: 5.0          # |log diag(L)| is clamped to this, so P stays in [e^-10, e^10]
+mu_squash: tanh              # how mu stays within the rate bound: tanh (Gu et al.'s mu = tanh(head)) | clip (mu = the head, the greedy action clip(mu), V at it: no saturation; shiprl/models.py, NAFNetwork)
 mu_bound: null               # |pre-tanh mu| beyond this (e.g. 3) is penalised, so tanh cannot saturate for good (null = off; shiprl/objectives/naf.py)
 mu_bound_coef: 1.0           # weight of that penalty, mean squared excess

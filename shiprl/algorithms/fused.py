@@ -364,6 +364,7 @@ class FusedNAFLosses:
     def __init__(self, loss, net: NAFNetwork):
         self.features = net.features
         self.max_rate, self.log_diag_clamp = float(net.max_rate), float(net.log_diag_clamp)
+        self.net = net  # its mu_squash: the parabola's centre and the state's value
         self.gamma = loss.value_estimator.gamma  # the estimator's own (a float32 tensor)
         self.mu_bound, self.mu_bound_coef = loss.mu_bound, loss.mu_bound_coef
         body = [i for i, layer in enumerate(net.body) if isinstance(layer, torch.nn.Linear)]
@@ -384,11 +385,21 @@ class FusedNAFLosses:
         at = 2 * (self.layers + head)
         return F.linear(h, w[at], w[at + 1])
 
+    def _clipped_value(self, h: torch.Tensor, w: list[torch.Tensor],
+                       value: torch.Tensor) -> torch.Tensor:
+        """NAFNetwork.heads' value with ``clip``: V - 1/2 P (clip(mu) - mu)^2, in its order."""
+        log_diag = self._head(h, w, 2).clamp(-self.log_diag_clamp, self.log_diag_clamp)
+        mu_preact = self._head(h, w, 1)
+        lower = torch.exp(log_diag).unsqueeze(-1)
+        return value - 0.5 * advantage_quadratic(mu_preact.clamp(-1.0, 1.0) - mu_preact, lower)
+
     def __call__(self, batch: TensorDictBase) -> TensorDict:
         state, action, reward, terminated = _transitions(batch)
         with torch.no_grad():  # y = r + gamma (1 - terminated) V'(s'), TorchRL's TD(0) form
-            next_value = self._head(self._body(batch.get(("next", "observation")),
-                                               self.target), self.target, 0)
+            next_h = self._body(batch.get(("next", "observation")), self.target)
+            next_value = self._head(next_h, self.target, 0)
+            if self.net.mu_squash == "clip":  # V' at the best action within the bound
+                next_value = self._clipped_value(next_h, self.target, next_value)
             not_terminated = (~terminated).int()
             target = (reward + self.gamma * not_terminated * next_value).squeeze(-1)
         h = self._body(state, self.params)
@@ -398,8 +409,11 @@ class FusedNAFLosses:
                                                        self.log_diag_clamp)
         value, mu_preact = self._head(h, self.params, 0), self._head(h, self.params, 1)
         lower = torch.exp(log_diag).unsqueeze(-1)
-        q = value - 0.5 * advantage_quadratic(action / self.max_rate - torch.tanh(mu_preact),
-                                              lower)
+        q = value - 0.5 * advantage_quadratic(action / self.max_rate
+                                              - self.net.centre(mu_preact), lower)
+        if self.net.mu_squash == "clip":
+            value = value - 0.5 * advantage_quadratic(mu_preact.clamp(-1.0, 1.0) - mu_preact,
+                                                      lower)
         pred = q.squeeze(-1)
         loss = F.mse_loss(pred, target, reduction="none").mean()
         td_error = (pred - target).detach().pow(2)

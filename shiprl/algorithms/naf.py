@@ -6,7 +6,7 @@ from tensordict.nn import TensorDictModule
 
 from shiprl.algorithms.base import Algorithm
 from shiprl.algorithms.fused import fused_naf_losses
-from shiprl.models import NAFNetwork, NAFPolicy, NAFQValue
+from shiprl.models import MU_SQUASHES, NAFNetwork, NAFPolicy, NAFQValue
 from shiprl.objectives import NAFLoss
 
 
@@ -20,7 +20,7 @@ class NAF(Algorithm):
     def _make_policies(self):
         algo = self.cfg
         self.net = NAFNetwork(self.params, tuple(algo.hidden), algo.features, algo.final_init,
-                              algo.log_diag_clamp)
+                              algo.log_diag_clamp, algo.mu_squash)
         greedy = NAFPolicy(self.net)
         return greedy, TensorDictModule(greedy, in_keys=["observation"], out_keys=["action"])
 
@@ -43,4 +43,6 @@ class NAF(Algorithm):
         check(value > 0, "algo.log_diag_clamp", value, "a finite number > 0")
         bound = algo.mu_bound
         check(bound is None or bound > 0, "algo.mu_bound", bound, "a number > 0 or null (off)")
+        check(algo.mu_squash in MU_SQUASHES, "algo.mu_squash", algo.mu_squash,
+              f"one of {', '.join(MU_SQUASHES)}")
         check(algo.mu_bound_coef >= 0, "algo.mu_bound_coef", algo.mu_bound_coef, "a number >= 0")
