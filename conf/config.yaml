@@ -12,6 +12,7 @@ defaults:
   - init: random             # start states: fixed | random  (conf/init/*.yaml)
   - optional algo_task: ${algo}_${task}   # a learner's settings for one task, where measured (conf/algo_task/)
   - optional algo_init: ${algo}_${init}   # a learner's settings for one kind of start, where measured (conf/algo_init/)
+  - optional algo_task_init: ${algo}_${task}_${init}   # a learner's settings for one task and kind of start, where measured (conf/algo_task_init/)
 
 seed: 0                      # seeds torch, the environment's start states and the OU noise
 threads: 1                   # torch intra-op threads (1 measured fastest per job on 2 cores)
@@ -121,6 +122,7 @@ hydra:
       init: fixed, random                  the start states (conf/init/)
       algo_task: naf_current, naf_slalom   a learner's settings for one task, loaded by itself
       algo_init: naf_fixed, naf_random     a learner's settings for one kind of start, loaded by itself
+      algo_task_init: naf_gate_random      a learner's settings for one task and kind of start, loaded by itself
       optimizer: adam, adamw, ...          TorchRL's registered optimizer configs
       logger: csv, tensorboard, wandb, ... TorchRL's loggers (the package must be installed)
       hydra/launcher: basic, joblib        run sweep jobs one by one or in parallel

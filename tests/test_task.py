@@ -562,3 +562,21 @@ def test_naf_simulates_eight_ships_from_the_fixed_start_only(overrides, num_ship
     from shiprl.configs import compose_config
 
     assert compose_config(overrides).env.num_ships == num_ships
+
+
+def test_naf_on_the_gate_from_random_starts_and_only_it_takes_the_progress_reward():
+    """conf/algo_task_init/naf_gate_random.yaml: that learner, task and start alone; the
+    other tasks keep their own rewards, and the command line wins."""
+    from shiprl.configs import compose_config
+
+    def reward(*overrides):
+        return compose_config(list(overrides)).env.reward.kind
+
+    assert reward() == "progress"  # the defaults: NAF, the gate, random starts
+    assert reward("init=fixed") == "paper"
+    for algo in ("ddpg", "td3", "sac"):
+        assert reward(f"algo={algo}") == "paper"
+    assert reward("task=current") == "track"
+    assert reward("task=slalom") == "progress"
+    assert reward("task=random_course") == "paper"
+    assert reward("env.reward.kind=paper") == "paper"
