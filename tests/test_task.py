@@ -507,7 +507,8 @@ def test_naf_bounds_mu_by_default_on_the_current_and_slalom_only(overrides, mu_b
 
 
 @pytest.mark.parametrize(("overrides", "kind"),
-                         [([], "paper"), (["task=current"], "track"), (["task=slalom"], "progress"),
+                         [([], "progress"), (["algo=ddpg"], "paper"), (["init=fixed"], "paper"),
+                          (["task=current"], "track"), (["task=slalom"], "progress"),
                           (["task=random_course"], "paper"),
                           (["task=current", "env.reward.kind=paper"], "paper"),
                           (["task=current", "algo=td3"], "track")])
