@@ -225,8 +225,8 @@ class NAFNetwork(nn.Module):
         value, mu_preact, lower = self.raw_heads(state)
         if self.mu_squash == "tanh":
             return value, torch.tanh(mu_preact), lower
-        greedy = mu_preact.clamp(-1.0, 1.0)
-        return value - 0.5 * advantage_quadratic(greedy - mu_preact, lower), greedy, lower
+        return (value_within_bound(value, mu_preact, lower), mu_preact.clamp(-1.0, 1.0),
+                lower)
 
     def forward(self, state: torch.Tensor, action: torch.Tensor):
         """(Q, the state's value, the greedy action in rad/s, L, mu's pre-activation) for
@@ -235,9 +235,7 @@ class NAFNetwork(nn.Module):
         mu = self.centre(mu_preact)
         q = value - 0.5 * advantage_quadratic(action / self.max_rate - mu, lower)
         if self.mu_squash == "clip":
-            greedy = mu.clamp(-1.0, 1.0)
-            value = value - 0.5 * advantage_quadratic(greedy - mu, lower)
-            mu = greedy
+            value, mu = value_within_bound(value, mu, lower), mu.clamp(-1.0, 1.0)
         return q, value, mu * self.max_rate, lower, mu_preact
 
 
@@ -245,6 +243,12 @@ def advantage_quadratic(diff: torch.Tensor, lower: torch.Tensor) -> torch.Tensor
     """(a - mu)^T P (a - mu) with P = L L^T, batched: diff [..., n], lower [..., n, n]."""
     projected = torch.matmul(lower.transpose(-1, -2), diff.unsqueeze(-1)).squeeze(-1)
     return (projected * projected).sum(-1, keepdim=True)
+
+
+def value_within_bound(value: torch.Tensor, mu: torch.Tensor, lower: torch.Tensor) -> torch.Tensor:
+    """Q at the best action within the bound, clip(mu, -1, 1), for ``mu_squash="clip"``:
+    V - 1/2 P (clip(mu) - mu)^2 (V itself where mu lies within the bound)."""
+    return value - 0.5 * advantage_quadratic(mu.clamp(-1.0, 1.0) - mu, lower)
 
 
 class NAFStateValue(nn.Module):
@@ -298,4 +302,5 @@ __all__ = [
     "StateFeatures",
     "advantage_quadratic",
     "count_parameters",
+    "value_within_bound",
 ]

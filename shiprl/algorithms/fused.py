@@ -49,6 +49,7 @@ from shiprl.models import (
     NAFNetwork,
     NAFQValue,
     advantage_quadratic,
+    value_within_bound,
 )
 from shiprl.objectives.saturation import saturation_penalty
 
@@ -390,8 +391,7 @@ class FusedNAFLosses:
         """NAFNetwork.heads' value with ``clip``: V - 1/2 P (clip(mu) - mu)^2, in its order."""
         log_diag = self._head(h, w, 2).clamp(-self.log_diag_clamp, self.log_diag_clamp)
         mu_preact = self._head(h, w, 1)
-        lower = torch.exp(log_diag).unsqueeze(-1)
-        return value - 0.5 * advantage_quadratic(mu_preact.clamp(-1.0, 1.0) - mu_preact, lower)
+        return value_within_bound(value, mu_preact, torch.exp(log_diag).unsqueeze(-1))
 
     def __call__(self, batch: TensorDictBase) -> TensorDict:
         state, action, reward, terminated = _transitions(batch)
@@ -412,8 +412,7 @@ class FusedNAFLosses:
         q = value - 0.5 * advantage_quadratic(action / self.max_rate
                                               - self.net.centre(mu_preact), lower)
         if self.net.mu_squash == "clip":
-            value = value - 0.5 * advantage_quadratic(mu_preact.clamp(-1.0, 1.0) - mu_preact,
-                                                      lower)
+            value = value_within_bound(value, mu_preact, lower)
         pred = q.squeeze(-1)
         loss = F.mse_loss(pred, target, reduction="none").mean()
         td_error = (pred - target).detach().pow(2)
