@@ -497,10 +497,10 @@ def test_a_course_of_ones_own_from_a_yaml_file_trains_through_the_cli(tmp_path):
 
 @pytest.mark.parametrize(
     ("overrides", "mu_bound"),
-    [([], None), (["task=current"], 3.0), (["task=slalom"], 3.0), (["task=random_course"], None),
-     (["task=current", "algo.mu_bound=5"], 5.0)],
+    [([], None), (["task=current"], 3.0), (["task=slalom"], 3.0), (["task=random_course"], 3.0),
+     (["task=random_course", "init=fixed"], 3.0), (["task=current", "algo.mu_bound=5"], 5.0)],
 )
-def test_naf_bounds_mu_by_default_on_the_current_and_slalom_only(overrides, mu_bound):
+def test_naf_bounds_mu_by_default_on_the_current_and_the_courses_only(overrides, mu_bound):
     from shiprl.configs import compose_config
 
     assert compose_config(overrides).algo.mu_bound == mu_bound
@@ -509,7 +509,9 @@ def test_naf_bounds_mu_by_default_on_the_current_and_slalom_only(overrides, mu_b
 @pytest.mark.parametrize(("overrides", "kind"),
                          [([], "progress"), (["algo=ddpg"], "paper"), (["init=fixed"], "paper"),
                           (["task=current"], "track"), (["task=slalom"], "progress"),
-                          (["task=random_course"], "paper"),
+                          (["task=random_course"], "progress"),
+                          (["task=random_course", "algo=ddpg"], "progress"),
+                          (["task=random_course", "env.reward.kind=paper"], "paper"),
                           (["task=current", "env.reward.kind=paper"], "paper"),
                           (["task=current", "algo=td3"], "track")])
 def test_each_task_composes_its_reward(overrides, kind):
@@ -518,10 +520,13 @@ def test_each_task_composes_its_reward(overrides, kind):
     assert compose_config(overrides).env.reward.kind == kind
 
 
-def test_the_slalom_trains_its_whole_budget():
+def test_the_courses_train_their_whole_budget():
     from shiprl.configs import compose_config
 
     assert compose_config(["task=slalom"]).trainer.early_stop.target_success is None
+    for algo in ("ddpg", "td3", "sac", "naf"):
+        cfg = compose_config(["task=random_course", f"algo={algo}"])
+        assert cfg.trainer.early_stop.target_success is None, algo
     assert compose_config(["task=gate", "algo=ddpg"]).trainer.early_stop.target_success == 0.97
     assert compose_config(["task=slalom", "trainer.early_stop.target_success=0.97"]
                           ).trainer.early_stop.target_success == 0.97
@@ -543,7 +548,7 @@ def test_naf_from_random_starts_trains_its_whole_budget_and_only_it():
 def test_the_learner_task_settings_leave_the_other_learners_alone():
     from shiprl.configs import compose_config
 
-    for task in ("current", "slalom"):
+    for task in ("current", "slalom", "random_course"):
         for algo in ("ddpg", "td3", "sac"):
             cfg = compose_config([f"task={task}", f"algo={algo}"])
             assert "mu_bound" not in cfg.algo
@@ -579,5 +584,5 @@ def test_naf_on_the_gate_from_random_starts_and_only_it_takes_the_progress_rewar
         assert reward(f"algo={algo}") == "paper"
     assert reward("task=current") == "track"
     assert reward("task=slalom") == "progress"
-    assert reward("task=random_course") == "paper"
+    assert reward("task=random_course") == "progress"  # conf/task/random_course.yaml
     assert reward("env.reward.kind=paper") == "paper"
