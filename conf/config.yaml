@@ -122,7 +122,7 @@ hydra:
       init: fixed, random                  the start states (conf/init/)
       algo_task: naf_current, naf_slalom, naf_random_course   a learner's settings for one task, loaded by itself
       algo_init: naf_fixed, naf_random     a learner's settings for one kind of start, loaded by itself
-      algo_task_init: naf_gate_random      a learner's settings for one task and kind of start, loaded by itself
+      algo_task_init: naf_gate_random, ddpg_gate_random   a learner's settings for one task and kind of start, loaded by itself
       optimizer: adam, adamw, ...          TorchRL's registered optimizer configs
       logger: csv, tensorboard, wandb, ... TorchRL's loggers (the package must be installed)
       hydra/launcher: basic, joblib        run sweep jobs one by one or in parallel

@@ -507,7 +507,8 @@ def test_naf_bounds_mu_by_default_on_the_current_and_the_courses_only(overrides,
 
 
 @pytest.mark.parametrize(("overrides", "kind"),
-                         [([], "progress"), (["algo=ddpg"], "paper"), (["init=fixed"], "paper"),
+                         [([], "progress"), (["algo=ddpg"], "progress"), (["algo=td3"], "paper"),
+                          (["init=fixed"], "paper"), (["algo=ddpg", "init=fixed"], "paper"),
                           (["task=current"], "track"), (["task=slalom"], "progress"),
                           (["task=random_course"], "progress"),
                           (["task=random_course", "algo=ddpg"], "progress"),
@@ -570,18 +571,22 @@ def test_naf_simulates_eight_ships_from_the_fixed_start_only(overrides, num_ship
     assert compose_config(overrides).env.num_ships == num_ships
 
 
-def test_naf_on_the_gate_from_random_starts_and_only_it_takes_the_progress_reward():
-    """conf/algo_task_init/naf_gate_random.yaml: that learner, task and start alone; the
-    other tasks keep their own rewards, and the command line wins."""
+def test_naf_and_ddpg_on_the_gate_from_random_starts_and_only_they_take_the_progress_reward():
+    """conf/algo_task_init/naf_gate_random.yaml and ddpg_gate_random.yaml: those learners,
+    task and start alone; the other tasks keep their own rewards, and the command line wins."""
     from shiprl.configs import compose_config
 
     def reward(*overrides):
         return compose_config(list(overrides)).env.reward.kind
 
     assert reward() == "progress"  # the defaults: NAF, the gate, random starts
+    assert reward("algo=ddpg") == "progress"
     assert reward("init=fixed") == "paper"
-    for algo in ("ddpg", "td3", "sac"):
+    assert reward("algo=ddpg", "init=fixed") == "paper"
+    for algo in ("td3", "sac"):
         assert reward(f"algo={algo}") == "paper"
+    assert reward("algo=ddpg", "task=current") == "track"
+    assert reward("algo=ddpg", "env.reward.kind=paper") == "paper"
     assert reward("task=current") == "track"
     assert reward("task=slalom") == "progress"
     assert reward("task=random_course") == "progress"  # conf/task/random_course.yaml
