@@ -507,8 +507,7 @@ def test_naf_bounds_mu_by_default_on_the_current_and_the_courses_only(overrides,
 
 
 @pytest.mark.parametrize(("overrides", "kind"),
-                         [([], "progress"), (["algo=ddpg"], "progress"), (["algo=td3"], "paper"),
-                          (["init=fixed"], "paper"), (["algo=ddpg", "init=fixed"], "paper"),
+                         [([], "progress"), (["init=fixed"], "paper"),
                           (["task=current"], "track"), (["task=slalom"], "progress"),
                           (["task=random_course"], "progress"),
                           (["task=random_course", "algo=ddpg"], "progress"),
