@@ -4,6 +4,7 @@ update schedule (TD3's delayed actor and targets); SAC exports its deterministic
 
 from __future__ import annotations
 
+import math
 from types import SimpleNamespace
 
 import pytest
@@ -144,7 +145,24 @@ def test_sac_learns_its_temperature_and_exports_the_tanh_of_its_mean():
     states = random_states(16)
     loc = algo.greedy.actor(states)[0]
     torch.testing.assert_close(algo.greedy(states), PARAMS.max_rate * torch.tanh(loc))
-    assert float(algo.loss.target_entropy) == -1.0  # "auto": minus the action dimension
+
+
+def test_sac_targets_minus_one_nat_on_the_normalised_action():
+    """"auto" is -1 (the action dimension) for the rate divided by max_rate, so -1 + log(15
+    deg/s) for the rate the policy's log-probabilities are taken on; a number is kept."""
+    from torchrl.modules import TanhNormal
+
+    expected = -1.0 + math.log(math.radians(15.0))
+    assert float(learner("sac").loss.target_entropy) == pytest.approx(expected, rel=1e-6)
+    assert float(learner("sac", target_entropy=-0.5).loss.target_entropy) == -0.5
+    # the shift is the rate's: the same tanh-Gaussian on [-1, 1] and on the rate bound
+    loc, scale = torch.zeros(20000, 1), torch.full((20000, 1), 0.3)
+    torch.manual_seed(0)
+    unit = TanhNormal(loc, scale, low=-1.0, high=1.0)
+    rate = TanhNormal(loc, scale, low=-PARAMS.max_rate, high=PARAMS.max_rate)
+    x = unit.rsample()
+    shift = float(rate.log_prob(x * PARAMS.max_rate).mean() - unit.log_prob(x).mean())
+    assert -shift == pytest.approx(math.log(PARAMS.max_rate), abs=1e-3)
 
 
 def _saturate(algo: Algorithm, bias: float) -> None:

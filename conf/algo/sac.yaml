@@ -18,7 +18,7 @@ critic_lr: 3.0e-4            # critics' learning rate (Adam)
 alpha_lr: 3.0e-4             # learning rate of log(alpha), the entropy temperature
 alpha_init: 1.0              # initial temperature alpha
 learn_alpha: true            # tune alpha towards target_entropy (false: alpha stays alpha_init)
-target_entropy: auto         # target policy entropy; auto = minus the action dimension (-1)
+target_entropy: auto         # target policy entropy, nats of the rate in rad/s; auto = minus the action dimension on the action normalised to [-1, 1], as SB3 does (-1 + log(max_rate) = -2.34)
 actor_final_init: 3.0e-3     # uniform init bound of the actor's last layer
 critic_final_init: 3.0e-4    # uniform init bound of the critics' last layer
 loss_function: l2            # critic regression loss: l2 (the paper's) | l1 | smooth_l1

@@ -3,6 +3,8 @@ critics and an automatically tuned entropy temperature, with the paper's network
 
 from __future__ import annotations
 
+import math
+
 from tensordict.nn import TensorDictModule
 from torchrl.modules import ProbabilisticActor, TanhNormal
 from torchrl.objectives import SACLoss
@@ -47,9 +49,26 @@ class SAC(DDPG):
             loss_function=algo.loss_function,
             alpha_init=algo.alpha_init,
             fixed_alpha=not algo.learn_alpha,
-            target_entropy=algo.target_entropy,
+            target_entropy=self.target_entropy(),
             action_spec=self.action_spec,
         )
+
+    def target_entropy(self) -> float:
+        """The temperature's target, ``algo.target_entropy`` as a number.
+
+        ``"auto"`` is the SAC paper's heuristic, minus the action dimension, on the action
+        normalised to [-1, 1], as Stable-Baselines3 and CleanRL apply it. The policy's
+        log-probabilities are those of the rate itself, in [-max_rate, max_rate], whose
+        entropy is that of the normalised action plus log(max_rate) per dimension, so the
+        target moves by the same amount (-1 - 1.340 = -2.340 for 15 deg/s). TorchRL's
+        ``"auto"`` takes minus the dimension in the action's own units: here a policy kept
+        about four times as wide (README, "Choosing the defaults")."""
+        target = self.cfg.target_entropy
+        if target != "auto":
+            return float(target)
+        low, high = self.action_spec.space.low, self.action_spec.space.high
+        half_widths = ((high - low) / 2).flatten().tolist()
+        return sum(math.log(w) - 1.0 for w in half_widths)
 
     def param_groups(self):
         groups = super().param_groups()  # the actor's and the critics'
