@@ -6,16 +6,22 @@ forward work the two losses share computed once.
 (s, mu(s)) with detached critic parameters for the actor loss. With the paper's critic
 (:class:`shiprl.models.DDPGCritic`: the action enters at the second layer), both calls share
 the state features, the first layer and the state part of the second layer,
-``h1 @ W2[:, :-1].T``; the actor's path only adds ``mu(s) / max_rate * W2[:, -1]``. So the
-fused losses run one critic pass on the replay states instead of two, and the actor loss
-back-propagates through a rank-one term instead of the critic's 401 x 300 layer. The values
+``h1 @ W2[:, :-1].T``. The second layer's pre-activation at (s, a) is computed whole, as the
+critic does, and the one at (s, mu(s)) from it by adding ``(mu(s) - a) / max_rate *
+W2[:, -1]`` (detached). Slicing ``W2`` in the critic's own path instead costs two
+zero-filled gradient buffers of its size a step: the whole layer measured 1.1-1.2x faster
+DDPG updates (README, Speed). So the fused losses run one critic pass on the replay
+states instead of two, and the actor loss back-propagates through a rank-one term instead
+of the critic's 401 x 300 layer. The values
 and gradients are those of ``DDPGLoss`` up to float rounding (tests/test_compile.py checks
 both on a fixed batch).
 
 :class:`FusedTD3Losses` does the same for TorchRL's ``TD3Loss`` with its twin critics (their
 parameters stacked, as ``TD3Loss`` keeps them, and run as batched products): ``TD3Loss`` runs
 both critics on (s, mu(s)) for an actor loss that uses the first; here that is the rank-one
-term on the shared state part too.
+term on the shared state part too. The twin critics' state part is sliced out of ``W2``
+(``h1 @ W2[:, :, :-1]^T``): there the whole batched layer's weight gradient comes out
+transposed and is copied into ``W2``'s layout, and it measured no faster.
 
 :class:`FusedSACLosses` does it for TorchRL's ``SACLoss`` (version 2: twin critics, no value
 network): its actor loss runs both critics on (s, a~pi(s)) with detached parameters, here the
@@ -93,6 +99,14 @@ def _critic(features: torch.Tensor, action: torch.Tensor, w: list[torch.Tensor],
     return F.linear(h, w[4], w[5])
 
 
+def _at_action(pre_second: torch.Tensor, action: torch.Tensor, new_action: torch.Tensor,
+               action_weight: torch.Tensor, max_rate: float) -> torch.Tensor:
+    """The critic's second-layer pre-activation at ``new_action`` instead of ``action``, from
+    the one at ``action``: the action enters that layer linearly, through its last column
+    ``action_weight``. Detached from the critic's parameters (an actor's loss)."""
+    return pre_second.detach() + ((new_action - action) / max_rate) * action_weight.detach()
+
+
 def _transitions(batch: TensorDictBase):
     """The replay batch's observation, action, reward and termination flag."""
     return (batch.get("observation"), batch.get("action"), batch.get(("next", "reward")),
@@ -137,15 +151,13 @@ class FusedDDPGLosses:
             target = (reward + self.gamma * (~terminated).to(reward.dtype) * next_q).squeeze(-1)
         w1, b1, w2, b2, w3, b3 = self.critic
         h1 = torch.relu(F.linear(f_critic, w1, b1))
-        # the state part of the second layer, shared by Q(s, a) and Q(s, mu(s))
-        state_part = F.linear(h1, w2[:, :-1])
-        action_weight = w2[:, -1]
-        h2 = torch.relu(state_part + b2 + (action / m) * action_weight)
-        pred = F.linear(h2, w3, b3).squeeze(-1)
+        # Q(s, a) as the critic computes it; Q(s, mu(s)) shares its second layer's state part
+        pre_second = F.linear(torch.cat((h1, action / m), -1), w2, b2)
+        pred = F.linear(torch.relu(pre_second), w3, b3).squeeze(-1)
         loss_value = F.mse_loss(pred, target)
         pre = _actor_preactivation(f_actor, self.actor)
         mu = m * torch.tanh(pre)
-        h2_mu = torch.relu(state_part.detach() + b2.detach() + (mu / m) * action_weight.detach())
+        h2_mu = torch.relu(_at_action(pre_second, action, mu, w2[:, -1], m))
         loss_actor = -F.linear(h2_mu, w3.detach(), b3.detach()).mean()
         with torch.no_grad():
             pred_d = pred.detach()
@@ -196,6 +208,9 @@ def _twin_critic_shared(features: torch.Tensor, action: torch.Tensor, w: list[to
     w1, b1, w2, b2, w3, b3 = w
     x = features.expand(w1.shape[0], *features.shape)
     h1 = torch.relu(torch.baddbmm(b1.unsqueeze(1), x, w1.transpose(1, 2)))
+    # The state part of the second layer, sliced out of W2: the batched product's weight
+    # gradient would come out transposed and be copied into W2's layout, which measured
+    # slower here than the sliced gradients (unlike F.linear's, in the one-critic case).
     state_part = torch.bmm(h1, w2[:, :, :-1].transpose(1, 2))  # [critics, B, hidden]
     action_weight = w2[:, :, -1].unsqueeze(1)  # [critics, 1, hidden]
     h2 = torch.relu(state_part + b2.unsqueeze(1) + (action / max_rate) * action_weight)
