@@ -12,9 +12,8 @@ W2[:, -1]`` (detached). Slicing ``W2`` in the critic's own path instead costs tw
 zero-filled gradient buffers of its size a step: the whole layer measured 1.1-1.2x faster
 DDPG updates (README, Speed). So the fused losses run one critic pass on the replay
 states instead of two, and the actor loss back-propagates through a rank-one term instead
-of the critic's 401 x 300 layer. The values
-and gradients are those of ``DDPGLoss`` up to float rounding (tests/test_compile.py checks
-both on a fixed batch).
+of the critic's 401 x 300 layer. The values and gradients are those of ``DDPGLoss`` up to
+float rounding (tests/test_compile.py checks both on a fixed batch).
 
 :class:`FusedTD3Losses` does the same for TorchRL's ``TD3Loss`` with its twin critics (their
 parameters stacked, as ``TD3Loss`` keeps them, and run as batched products): ``TD3Loss`` runs
@@ -92,11 +91,16 @@ def _actor(features: torch.Tensor, w: list[torch.Tensor], max_rate: float) -> to
     return max_rate * torch.tanh(_actor_preactivation(features, w))
 
 
+def _critic_pre_second(features: torch.Tensor, action: torch.Tensor, w: list[torch.Tensor],
+                       max_rate: float) -> torch.Tensor:
+    """The critic's second-layer pre-activation at (s, a): the action enters there."""
+    h = torch.relu(F.linear(features, w[0], w[1]))
+    return F.linear(torch.cat((h, action / max_rate), -1), w[2], w[3])
+
+
 def _critic(features: torch.Tensor, action: torch.Tensor, w: list[torch.Tensor],
             max_rate: float) -> torch.Tensor:
-    h = torch.relu(F.linear(features, w[0], w[1]))
-    h = torch.relu(F.linear(torch.cat((h, action / max_rate), -1), w[2], w[3]))
-    return F.linear(h, w[4], w[5])
+    return F.linear(torch.relu(_critic_pre_second(features, action, w, max_rate)), w[4], w[5])
 
 
 def _at_action(pre_second: torch.Tensor, action: torch.Tensor, new_action: torch.Tensor,
@@ -149,10 +153,9 @@ class FusedDDPGLosses:
             next_q = _critic(next_critic, _actor(next_actor, self.target_actor, m),
                              self.target_critic, m)
             target = (reward + self.gamma * (~terminated).to(reward.dtype) * next_q).squeeze(-1)
-        w1, b1, w2, b2, w3, b3 = self.critic
-        h1 = torch.relu(F.linear(f_critic, w1, b1))
+        w2, w3, b3 = self.critic[2], self.critic[4], self.critic[5]
         # Q(s, a) as the critic computes it; Q(s, mu(s)) shares its second layer's state part
-        pre_second = F.linear(torch.cat((h1, action / m), -1), w2, b2)
+        pre_second = _critic_pre_second(f_critic, action, self.critic, m)
         pred = F.linear(torch.relu(pre_second), w3, b3).squeeze(-1)
         loss_value = F.mse_loss(pred, target)
         pre = _actor_preactivation(f_actor, self.actor)
@@ -208,9 +211,9 @@ def _twin_critic_shared(features: torch.Tensor, action: torch.Tensor, w: list[to
     w1, b1, w2, b2, w3, b3 = w
     x = features.expand(w1.shape[0], *features.shape)
     h1 = torch.relu(torch.baddbmm(b1.unsqueeze(1), x, w1.transpose(1, 2)))
-    # The state part of the second layer, sliced out of W2: the batched product's weight
-    # gradient would come out transposed and be copied into W2's layout, which measured
-    # slower here than the sliced gradients (unlike F.linear's, in the one-critic case).
+    # The state part of the second layer, sliced out of W2: the whole batched layer's weight
+    # gradient would come out transposed and be copied into W2's layout, which measured no
+    # faster here (unlike F.linear's, in the one-critic case).
     state_part = torch.bmm(h1, w2[:, :, :-1].transpose(1, 2))  # [critics, B, hidden]
     action_weight = w2[:, :, -1].unsqueeze(1)  # [critics, 1, hidden]
     h2 = torch.relu(state_part + b2.unsqueeze(1) + (action / max_rate) * action_weight)
