@@ -66,3 +66,27 @@ def test_compiled_transition_gives_the_eager_step():
             assert got is None
         else:
             torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-4)
+
+
+def test_the_env_loops_take_their_actions_from_the_pool_in_turn():
+    from torchrl.collectors import Collector
+
+    params = dynamics.ShipParams()
+    pool = bench.ActionPool(8, params, seed=3)
+    first = [pool() for _ in range(bench.ActionPool.SIZE)]
+    assert all(a.shape == (8, 1) for a in first)
+    assert all(bool((a.abs() <= params.max_rate).all()) for a in first)
+    assert not torch.equal(first[0], first[1])  # distinct draws
+    assert pool() is first[0]  # then the same tensors again, in turn
+    pool = bench.ActionPool(8, params, seed=3)
+    collector = Collector(bench._env(8), policy=bench.pool_policy(pool), trust_policy=True,
+                          frames_per_batch=8 * 6, total_frames=8 * 6)
+    batch = next(iter(collector))
+    collector.shutdown()
+    # the Collector calls its policy once when built: the batch starts wherever that left it
+    size = bench.ActionPool.SIZE
+    start = [k for k in range(size) if torch.equal(batch["action"][:, 0], pool.actions[k])]
+    assert len(start) == 1
+    expected = torch.stack([pool.actions[(start[0] + t) % size] for t in range(6)], 1)
+    assert torch.equal(batch["action"], expected)  # [8 ships, 6 steps, 1]
+    assert bench.rollout_runner(8, 5)() == 40 and bench.step_runner(8, 5)() == 40

@@ -96,6 +96,25 @@ def test_wrap_angle_range():
     assert float(wrap_angle(torch.tensor(math.pi, dtype=torch.float64))) == -math.pi
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("compiled", [False, True])
+def test_wrap_angle_keeps_the_remainder_values_bit_for_bit(dtype, compiled):
+    # The seeded runs of the README were computed with torch.remainder(a + pi, 2 pi) - pi;
+    # the wrap must give exactly those values, within one turn and far beyond it, eager and
+    # under torch.compile (whose own remainder lowering rounds otherwise beyond one turn).
+    generator = torch.Generator().manual_seed(7)
+    parts = [(torch.rand(4096, generator=generator, dtype=dtype) * 2 - 1) * scale
+             for scale in (math.pi, 3 * math.pi, 30.0, 1e4, 1e20)]
+    special = torch.tensor([0.0, -0.0, math.pi, -math.pi, 2 * math.pi, -2 * math.pi,
+                            3 * math.pi, -3 * math.pi], dtype=dtype)
+    angles = torch.cat(parts + [special])
+    expected = torch.remainder(angles + math.pi, 2.0 * math.pi) - math.pi
+    wrap = torch.compile(wrap_angle, dynamic=False) if compiled else wrap_angle
+    got = wrap(angles)
+    assert torch.equal(got, expected)
+    assert torch.equal(torch.signbit(got), torch.signbit(expected))
+
+
 def test_theta_is_wrapped_after_a_step():
     state = torch.tensor([[500.0, 500.0, math.pi - 0.01, P.max_rate]])
     result = transition(state, torch.full((1, 1), P.max_rate), P)

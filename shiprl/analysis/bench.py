@@ -7,17 +7,22 @@ requested sections, all of them by default.
 Section ``env``: environment frames per second (one frame = one ship-step) for N ships at once,
 the environment built as the trainer builds it (actions checked per batch, not per step):
 
-- ``env.step``: a Python loop of ``env.step`` with a random action, taking ``["next"]``;
-- ``env.rollout``: ``env.rollout(T, break_when_any_done=False)`` (random policy, auto-reset);
-- ``Collector``: ``torchrl.collectors.Collector`` with ``policy=None`` (random policy),
-  ``frames_per_batch = N * T``, one batch timed per repeat;
+- ``env.step``: a Python loop of ``env.step`` taking ``["next"]``;
+- ``env.rollout``: ``env.rollout(T, policy, break_when_any_done=False)`` (auto-reset);
+- ``Collector``: ``torchrl.collectors.Collector``, ``frames_per_batch = N * T``, one batch
+  timed per repeat;
 - ``env.step, compiled``: the ``env.step`` loop of ``ShipSteeringEnv(compile_step=True)``
   (the ``env.compile`` option: the per-ship step compiled by ``torch.compile``);
 - ``bare``: the same equations as plain tensor code, :func:`shiprl.envs.dynamics.transition`
-  in a loop with the same random actions as the ``env.step`` loop;
+  in a loop;
 - ``compiled transition``: ``bare`` with the compiled transition
   (:func:`shiprl.training.compile.compiled_transition`);
-- ``random actions``: the loop's random actions alone (part of every loop above);
+- ``random actions``: drawing one random action per ship, alone.
+
+Every loop takes its actions from the same few random action tensors drawn before timing
+(:class:`ActionPool`; the rollout and the Collector through :func:`pool_policy`), so that
+each column times the environment, not the drawing of actions, which the last column shows
+apart (a learner's policy computes its actions instead);
 
 each the median over ``--repeats`` timed repeats after one warm-up (which compiles; the
 repeats go round-robin, so that all see the same machine load), and ``step/bare``, the ratio
@@ -119,15 +124,43 @@ def _random_actions(n: int, params: ShipParams, generator: torch.Generator) -> t
     return (torch.rand(n, 1, generator=generator) * 2 - 1) * params.max_rate
 
 
+class ActionPool:
+    """A few random action tensors ``[n, 1]``, drawn once and handed out in turn."""
+
+    SIZE = 4
+
+    def __init__(self, n: int, params: ShipParams, seed: int = 0):
+        generator = torch.Generator().manual_seed(seed)
+        self.actions = [_random_actions(n, params, generator) for _ in range(self.SIZE)]
+        self._next = 0
+
+    def __call__(self) -> torch.Tensor:
+        action = self.actions[self._next]
+        self._next = (self._next + 1) % self.SIZE
+        return action
+
+
+def pool_policy(pool: ActionPool):
+    """A policy writing ``pool``'s next actions as ``"action"``: a plain callable on the
+    tensordict, as TorchRL's ``RandomPolicy`` is (no module for the Collector to inspect;
+    pass it with ``trust_policy=True``)."""
+
+    def policy(tensordict):
+        tensordict.set("action", pool())
+        return tensordict
+
+    return policy
+
+
 def step_runner(n: int, steps: int, compile_step: bool = False) -> Callable[[], int]:
     env = _env(n, compile_step)
-    generator = torch.Generator().manual_seed(0)
+    pool = ActionPool(n, env.params)
     td = env.reset()
 
     def run() -> int:
         nonlocal td
         for _ in range(steps):
-            td["action"] = _random_actions(n, env.params, generator)
+            td["action"] = pool()
             td = env.step(td)["next"]
         return n * steps
 
@@ -135,7 +168,7 @@ def step_runner(n: int, steps: int, compile_step: bool = False) -> Callable[[], 
 
 
 def actions_runner(n: int, steps: int) -> Callable[[], int]:
-    """The random actions of the loops above, alone."""
+    """Drawing random actions, alone (what :class:`ActionPool` keeps out of the loops)."""
     params, generator = ShipParams(), torch.Generator().manual_seed(0)
 
     def run() -> int:
@@ -149,14 +182,13 @@ def actions_runner(n: int, steps: int) -> Callable[[], int]:
 def bare_runner(n: int, steps: int, transition_fn=transition) -> Callable[[], int]:
     """``transition_fn`` (the eager ``transition`` by default) on the state tensor alone."""
     params = ShipParams()
-    generator = torch.Generator().manual_seed(0)
+    pool = ActionPool(n, params)
     state = _env(n).reset()["observation"]
 
     def run() -> int:
         nonlocal state
         for _ in range(steps):
-            state = transition_fn(state, _random_actions(n, params, generator), params,
-                                  check_action=False).next_state
+            state = transition_fn(state, pool(), params, check_action=False).next_state
         return n * steps
 
     return run
@@ -164,9 +196,10 @@ def bare_runner(n: int, steps: int, transition_fn=transition) -> Callable[[], in
 
 def rollout_runner(n: int, steps: int) -> Callable[[], int]:
     env = _env(n)
+    policy = pool_policy(ActionPool(n, env.params))
 
     def run() -> int:
-        data = env.rollout(steps, break_when_any_done=False)
+        data = env.rollout(steps, policy, break_when_any_done=False)
         return data.numel()
 
     return run
@@ -178,8 +211,10 @@ def collector_runner(n: int, steps: int, batches: int) -> tuple[Callable[[], int
     from torchrl.collectors import Collector
 
     frames = n * steps
+    env = _env(n)
     collector = Collector(
-        _env(n), policy=None, frames_per_batch=frames, total_frames=frames * batches,
+        env, policy=pool_policy(ActionPool(n, env.params)), trust_policy=True,
+        frames_per_batch=frames, total_frames=frames * batches,
         track_traj_ids=False,  # as the trainer's collector
     )
     iterator = iter(collector)

@@ -240,8 +240,15 @@ class StepResult(NamedTuple):
 
 
 def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
-    """Wrap angles to [-pi, pi)."""
-    return torch.remainder(angle + math.pi, 2.0 * math.pi) - math.pi
+    """Wrap angles to [-pi, pi).
+
+    ``torch.remainder(angle + pi, 2 pi) - pi``, written as eager torch computes that
+    remainder (``fmod``, then ``+ 2 pi`` where negative): bit for bit the same values, eager
+    or compiled. torch.compile's own CPU lowering of ``remainder`` (a floor division) is about
+    3x slower and rounds otherwise beyond one turn (README, Speed)."""
+    turn = 2.0 * math.pi
+    shifted = torch.fmod(angle + math.pi, turn)
+    return torch.where(shifted < 0, shifted + turn, shifted) - math.pi
 
 
 def check_action(action: torch.Tensor, params: ShipParams) -> None:
