@@ -120,7 +120,7 @@ hydra:
       task: gate, current, slalom, random_course   what to steer (conf/task/)
       algo: ddpg, naf, sac, td3            the learner (conf/algo/)
       init: fixed, random                  the start states (conf/init/)
-      algo_task: naf_current, naf_slalom, naf_random_course   a learner's settings for one task, loaded by itself
+      algo_task: naf_current, naf_slalom, naf_random_course, sac_current   a learner's settings for one task, loaded by itself
       algo_init: naf_fixed, naf_random     a learner's settings for one kind of start, loaded by itself
       algo_task_init: naf_gate_random, ddpg_gate_random   a learner's settings for one task and kind of start, loaded by itself
       optimizer: adam, adamw, ...          TorchRL's registered optimizer configs
@@ -135,6 +135,9 @@ hydra:
       $CONFIG
   job:
     chdir: false             # runs resolve paths from where they were started
+  callbacks:
+    refuse_used_run_folder:  # a new run (or sweep) never writes into a folder that holds a run (shiprl/run_guard.py)
+      _target_: shiprl.run_guard.RefuseUsedRunFolder
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:

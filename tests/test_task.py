@@ -564,6 +564,23 @@ def test_naf_from_random_starts_takes_its_background_validations_nine_batches_la
     assert lag("eval.background_batches=2") == 2
 
 
+def test_sac_under_the_current_and_only_it_stops_after_three_flat_validations():
+    """conf/algo_task/sac_current.yaml; the command line wins."""
+    from shiprl.configs import compose_config
+
+    def patience(*overrides):
+        return compose_config(list(overrides)).trainer.early_stop.patience
+
+    assert patience("task=current", "algo=sac") == 3
+    assert compose_config(["task=current", "algo=sac"]).trainer.early_stop.target_success == 0.97
+    assert patience("algo=sac") is None  # the gate
+    for task in ("slalom", "random_course"):
+        assert patience(f"task={task}", "algo=sac") is None
+    for algo in ("naf", "ddpg", "td3"):
+        assert patience("task=current", f"algo={algo}") is None
+    assert patience("task=current", "algo=sac", "trainer.early_stop.patience=null") is None
+
+
 def test_the_learner_task_settings_leave_the_other_learners_alone():
     from shiprl.configs import compose_config
 

@@ -583,3 +583,39 @@ def test_the_noise_anneals_over_annealing_frames_of_collected_frames(tmp_path, n
     assert sorted(logged) == [128, 256, 384, 512]
     for frames, eps in logged.items():
         assert eps == pytest.approx(max(0.1, 1.0 - 0.9 * frames / 512), abs=1e-5), frames
+
+
+def _snapshot(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+def test_a_new_run_in_a_folder_holding_a_run_is_refused_and_changes_nothing(tmp_path):
+    run_dir = train(tmp_path, "run")
+    before = _snapshot(run_dir)
+    result = shiprl(*TINY, f"hydra.run.dir={run_dir}", "seed=1", cwd=tmp_path)
+    assert result.returncode == 1
+    lines = result.stderr.strip().splitlines()
+    assert lines[-1].startswith(f"shiprl: cannot start: hydra.run.dir={run_dir} already "
+                                "holds a run (.hydra/config.yaml, evaluations.csv")
+    assert f"python -m shiprl.resume {run_dir}" in lines[-1]
+    assert "Traceback" not in result.stderr
+    assert _snapshot(run_dir) == before  # rows, policies, checkpoints, .hydra and the log
+    fresh = tmp_path / "empty"
+    fresh.mkdir()  # an existing folder without a run is fine
+    train(tmp_path, "empty")
+    assert (fresh / "summary.json").is_file()
+
+
+def test_a_sweep_into_a_folder_holding_runs_is_refused_and_changes_nothing(tmp_path):
+    sweep = tmp_path / "sweep"
+    args = ("-m", "seed=0", *TINY, "collector.total_frames=256", "eval.every_frames=0",
+            "trainer.early_stop.target_success=null", "trainer.figures=false",
+            f"hydra.sweep.dir={sweep}")
+    assert shiprl(*args, cwd=tmp_path).returncode == 0
+    before = _snapshot(sweep)
+    result = shiprl(*args, cwd=tmp_path)
+    assert result.returncode == 1
+    assert result.stderr.strip().splitlines()[-1].startswith(
+        f"shiprl: cannot start: hydra.sweep.dir={sweep} already holds runs (0)")
+    assert _snapshot(sweep) == before
