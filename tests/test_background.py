@@ -49,8 +49,7 @@ def test_background_validation_gives_the_rows_selection_and_figures_of_in_proces
     from shiprl.validation import reward_params, ship_params
 
     extra = ("collector.total_frames=4096", "eval.every_frames=512", "trainer.figures=true",
-             "trainer.early_stop.target_success=null", "trainer.early_stop.patience=1",
-             "eval.background_batches=3")  # NAF from random starts takes 9 by default
+             "trainer.early_stop.target_success=null", "trainer.early_stop.patience=1")
     here, here_summary = run(tmp_path, "here", False, *extra)
     there, there_summary = run(tmp_path, "there", True, *extra)
     assert here_summary["stop_reason"].startswith("no better validation success for 1 "

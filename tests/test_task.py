@@ -545,25 +545,6 @@ def test_naf_from_random_starts_trains_its_whole_budget_and_only_it():
     assert target("trainer.early_stop.target_success=0.97") == 0.97  # the command line wins
 
 
-def test_naf_from_random_starts_takes_its_background_validations_nine_batches_later():
-    """conf/algo_init/naf_random.yaml: NAF, random starts, every task; the other learners
-    and NAF from the fixed start keep config.yaml's 3; the command line wins."""
-    from shiprl.configs import compose_config
-
-    def lag(*overrides):
-        return compose_config(list(overrides)).eval.background_batches
-
-    assert lag() == 9
-    assert lag("task=current") == lag("task=slalom") == 9
-    # taken before the next validation (every 10 batches), as the README's rows assume
-    cfg = compose_config([])
-    assert lag() * cfg.collector.frames_per_batch < cfg.eval.every_frames
-    assert lag("init=fixed") == 3
-    for algo in ("ddpg", "td3", "sac"):
-        assert lag(f"algo={algo}") == 3
-    assert lag("eval.background_batches=2") == 2
-
-
 def test_sac_under_the_current_and_only_it_stops_after_three_flat_validations():
     """conf/algo_task/sac_current.yaml; the command line wins."""
     from shiprl.configs import compose_config

@@ -9,5 +9,3 @@
 trainer:
   early_stop:
     target_success: null     # train all collector.total_frames (163840), keep the best validated policy
-eval:
-  background_batches: 9      # NAF's batches are the fastest to train: with 3, the run waited for each background validation; with 9 (of the 10 between validations) `make train` took 283 s instead of 384 s with the same evaluations.csv rows and policies (README, "Validation in the background"); with no early stop the later result changes nothing else
