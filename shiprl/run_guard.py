@@ -6,7 +6,8 @@ run begins. So a second run given the folder of a first (an explicit ``hydra.run
 sweep repeated into the same ``hydra.sweep.dir``, or two runs started within the same second
 under the default ``outputs/<date>/<time>``) would mix two runs' rows and replace the first
 one's config and policies. The check runs in Hydra's ``on_run_start`` and
-``on_multirun_start``, before Hydra creates or writes anything; a run is continued with
+``on_multirun_start``, before Hydra creates or writes anything, and a run then claims its
+folder by creating ``.hydra/`` itself, which only one process can do; a run is continued with
 ``python -m shiprl.resume RUN_DIR`` instead. A search of the tune sweeper continues in its
 folder by design (its trials are numbered on from the stored study), so only Hydra's grid
 sweeper, which numbers its jobs from 0 again, is checked.
@@ -50,6 +51,21 @@ class RefuseUsedRunFolder(Callback):
                 f"shiprl: cannot start: hydra.run.dir={folder} already holds a run "
                 f"({', '.join(found)}): continue it with `python -m shiprl.resume {folder}`, "
                 "or give another hydra.run.dir")
+        subdir = config.hydra.output_subdir
+        if subdir is None:
+            return
+        # Claim the folder by creating Hydra's output subfolder (.hydra) ourselves, which
+        # only one process can do: two runs started in the same second under the default
+        # outputs/<date>/<time> both pass the check above; the second stops here. Hydra
+        # writes its files into the folder made here.
+        folder.mkdir(parents=True, exist_ok=True)
+        try:
+            (folder / str(subdir)).mkdir()
+        except FileExistsError:
+            raise UsedRunFolderError(
+                f"shiprl: cannot start: hydra.run.dir={folder} was taken by another run "
+                f"starting at the same time (its {subdir}/ exists): give another "
+                "hydra.run.dir") from None
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         if config.hydra.sweeper.get("_target_") != BASIC_SWEEPER:

@@ -607,6 +607,19 @@ def test_a_new_run_in_a_folder_holding_a_run_is_refused_and_changes_nothing(tmp_
     assert (fresh / "summary.json").is_file()
 
 
+def test_a_run_starting_in_a_folder_another_run_just_claimed_is_refused(tmp_path):
+    """Two runs started in the same second under the default outputs/<date>/<time> both find
+    the folder free; the first to create its .hydra/ claims it, the other stops."""
+    run_dir = tmp_path / "run"
+    (run_dir / ".hydra").mkdir(parents=True)  # what the first run has made, nothing more yet
+    result = shiprl(*TINY, f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    assert result.returncode == 1
+    assert result.stderr.strip().splitlines()[-1] == (
+        f"shiprl: cannot start: hydra.run.dir={run_dir} was taken by another run starting "
+        "at the same time (its .hydra/ exists): give another hydra.run.dir")
+    assert [p.relative_to(run_dir) for p in run_dir.rglob("*")] == [Path(".hydra")]
+
+
 def test_a_sweep_into_a_folder_holding_runs_is_refused_and_changes_nothing(tmp_path):
     sweep = tmp_path / "sweep"
     args = ("-m", "seed=0", *TINY, "collector.total_frames=256", "eval.every_frames=0",
