@@ -71,8 +71,9 @@ class RefuseUsedRunFolder(Callback):
         if config.hydra.sweeper.get("_target_") != BASIC_SWEEPER:
             return  # e.g. the tune sweeper numbers its trials on from its stored study
         sweep = Path(str(config.hydra.sweep.dir))
-        used = [job for job in sorted(sweep.iterdir()) if job.is_dir() and run_markers(job)] \
-            if sweep.is_dir() else []
+        if not sweep.is_dir():
+            return
+        used = [job for job in sorted(sweep.iterdir()) if job.is_dir() and run_markers(job)]
         if used:
             raise UsedRunFolderError(
                 f"shiprl: cannot start: hydra.sweep.dir={sweep} already holds runs "

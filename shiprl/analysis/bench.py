@@ -22,9 +22,8 @@ the environment built as the trainer builds it (actions checked per batch, not p
 Every loop takes its actions from the same few random action tensors drawn before timing
 (:class:`ActionPool`; the rollout and the Collector through :func:`pool_policy`), so that
 each column times the environment, not the drawing of actions, which the last column shows
-apart (a learner's policy computes its actions instead);
-
-each the median over ``--repeats`` timed repeats after one warm-up (which compiles; the
+apart (a learner's policy computes its actions instead). Each rate is the median over
+``--repeats`` timed repeats after one warm-up (which compiles; the
 repeats go round-robin, so that all see the same machine load), and ``step/bare``, the ratio
 of the time per step of ``env.step`` to that of ``bare``. Above N = 65536 (default sizes end
 at 1,048,576) rollout and Collector are left out and T is 10.
