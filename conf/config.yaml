@@ -91,6 +91,7 @@ eval:                        # greedy (noise-free) evaluation; init=fixed uses t
   target_success: 0.97       # summary.json reports the frames and time to the first validation at this success
   background: auto           # validate in a second process on a spare core while training goes on (the same rows and selection): auto = on the CPU when this process may use more cores than `threads` | true | false (in the training process)
   background_batches: 3      # collector batches trained while a background validation runs; its result (selection, early stop) is taken after them
+  save_policies: false       # also export every validated greedy policy as validated/policy_<frames>.pt (policy.pt's contract), for selection studies (python -m shiprl.selection)
 
 trainer:
   updates_per_frame: 0.25    # optimisation steps per collected frame

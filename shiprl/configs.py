@@ -184,6 +184,7 @@ class EvalConfig:
     target_success: float = 0.97
     background: Any = "auto"  # auto | true | false (shiprl.validation.background_validation)
     background_batches: int = 3
+    save_policies: bool = False
 
 
 @dataclass

@@ -42,7 +42,7 @@ from shiprl.evaluation.rollout import (
     success_by_current,
     summarize,
 )
-from shiprl.training.export import policy_layout
+from shiprl.training.export import VALIDATED_DIR, policy_layout
 from shiprl.validation import reward_params, ship_params
 
 BASELINE_PREFIX = "baseline:"
@@ -149,17 +149,22 @@ def load_controller(spec: str, seed: int = 0, max_steps: int | None = None,
                     course: str | None = None) -> Controller:
     """The controller named by ``policy=`` with the task (params, reward) of its run, if any.
 
-    A ``policy.pt`` inside a run folder takes the task from that folder's config; a baseline or
-    a lone file gets the default task. ``max_steps`` overrides the time limit,
-    ``current_max_speed`` and ``course`` (one of :data:`COURSES`) the task's current and
-    course; a policy whose observation layout does not match the task is refused.
+    A ``policy.pt`` inside a run folder (or a validated policy in its ``validated/``) takes the
+    task from that folder's config; a baseline or a lone file gets the default task.
+    ``max_steps`` overrides the time limit, ``current_max_speed`` and ``course`` (one of
+    :data:`COURSES`) the task's current and course; a policy whose observation layout does
+    not match the task is refused.
     """
     kind, target = resolve_policy(spec)
     run_dir = None
     if kind == "run":
         run_dir = Path(target)
-    elif kind == "file" and (Path(target).parent / ".hydra" / "config.yaml").is_file():
-        run_dir = Path(target).parent
+    elif kind == "file":
+        folder = Path(target).parent
+        if folder.name == VALIDATED_DIR:  # a run's validated/policy_<frames>.pt
+            folder = folder.parent
+        if (folder / ".hydra" / "config.yaml").is_file():
+            run_dir = folder
     cfg = load_run_config(run_dir) if run_dir is not None else None
     params, reward = ship_params(cfg), reward_params(cfg)
     if max_steps is not None:

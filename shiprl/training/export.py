@@ -21,6 +21,7 @@ import torch
 from torch import nn
 
 STATE_LAYOUT = ["x", "y", "theta", "theta_dot"]
+VALIDATED_DIR = "validated"  # a run's validated policies (eval.save_policies): policy_<frames>.pt
 
 
 class ExportedPolicy(nn.Module):

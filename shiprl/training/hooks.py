@@ -187,8 +187,10 @@ class GreedyEvaluator(TrainerHookBase):
                  every_frames: int, recorder: EpisodeRecorder, clock: RunClock,
                  target: float = 0.97, stop_at: float | None = None,
                  patience: int | None = None, seed: int = 0, device="cpu",
-                 lag_frames: int = 0):
+                 lag_frames: int = 0, save_policy=None):
         self.policy, self.starts, self.params, self.reward = policy, starts, params, reward
+        # called with (weights, frames) for every validated policy (eval.save_policies)
+        self.save_policy = save_policy
         self.lag_frames = lag_frames
         self.worker = None  # set by start_worker (eval.background)
         # the validation whose rollout runs in the worker: frames, episodes, due, weights
@@ -278,11 +280,15 @@ class GreedyEvaluator(TrainerHookBase):
         return summary
 
     def _record(self, frames: int, episodes: int, summary: dict, state: dict | None) -> None:
-        """One validation's row, selection and early stop; ``state``: the weights it rolled
-        (None: the policy's own, now)."""
+        """One validation's row, selection and early stop (and the policy's file, with
+        ``save_policy``); ``state``: the weights it rolled (None: the policy's own, now)."""
         wall = self.clock.elapsed()
         self.table.append([[frames, episodes, wall] + [summary[k] for k in EVAL_COLUMNS[3:]]])
         self.rows += 1
+        if state is None:
+            state = {k: v.detach().clone() for k, v in self.policy.state_dict().items()}
+        if self.save_policy is not None:
+            self.save_policy(state, frames)
         success = summary["success_rate"]
         if success >= self.target and self.first_target["frames"] is None:
             self.first_target = {"episode": episodes, "frames": frames, "wall_time_s": wall}
@@ -290,8 +296,7 @@ class GreedyEvaluator(TrainerHookBase):
             self.best = {"evaluation": self.rows, "frames": frames, "episode": episodes,
                          "wall_time_s": wall, "success_rate": success,
                          "mean_steps_to_gate": summary["mean_steps_to_gate"]}
-            self.best_state = state if state is not None else {
-                k: v.detach().clone() for k, v in self.policy.state_dict().items()}
+            self.best_state = state
             self.since_best = 0
         else:
             self.since_best += 1

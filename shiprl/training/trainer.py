@@ -36,7 +36,7 @@ from shiprl.envs.task import observation_layout, sample_currents
 from shiprl.evaluation.rollout import rollout, success_by_current, summarize
 from shiprl.provenance import provenance
 from shiprl.training.compile import compile_policy
-from shiprl.training.export import export_policy
+from shiprl.training.export import VALIDATED_DIR, export_policy
 from shiprl.training.hooks import (
     ActionCheck,
     EpisodeRecorder,
@@ -183,6 +183,21 @@ def evaluation_label(cfg: DictConfig, params: ShipParams, split: str) -> str:
     return f"{len(starts)} {what} (seed {evaluation_seed(cfg, split)})"
 
 
+def validated_policy_saver(greedy, params: ShipParams, run_dir: Path):
+    """``(weights, frames) ->`` export ``greedy`` with those weights as
+    ``validated/policy_<frames>.pt``, in the contract of ``policy.pt`` (eval.save_policies)."""
+    folder = Path(run_dir) / VALIDATED_DIR
+    layout = observation_layout(params)
+
+    def save(state: dict, frames: int) -> None:
+        folder.mkdir(exist_ok=True)
+        module = copy.deepcopy(greedy)
+        module.load_state_dict(state)
+        export_policy(module, params.max_rate, folder / f"policy_{frames}.pt", layout)
+
+    return save
+
+
 def env_generators(env: EnvBase) -> list[torch.Generator]:
     """The start-state generators of the ship environments behind ``env``."""
     base = env.base_env
@@ -262,6 +277,8 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
         stop_at=stop.target_success, patience=stop.patience,
         seed=evaluation_seed(cfg, "validation"), device=device,
         lag_frames=cfg.eval.background_batches * cfg.collector.frames_per_batch,
+        save_policy=(validated_policy_saver(greedy, params, run_dir)
+                     if cfg.eval.get("save_policies", False) else None),
     )
     evaluator.register(trainer)
     RandomStreams(collector, lambda: env_generators(env)).register(trainer)  # last
