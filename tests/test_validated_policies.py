@@ -96,7 +96,7 @@ def test_selection_reports_each_rules_pick_on_the_held_out_starts(saving_run):
 @pytest.mark.parametrize(("args", "message"), [
     (["--start-seed", "12345"], "--start-seed 12345 is the test seed of"),
     (["--start-seed", "2024"], "--start-seed 2024 is the validation seed of"),
-    (["--num-starts", "0"], "--num-starts 0 is invalid"),
+    (["--num-starts", "0"], "--num-starts=0 is invalid: expected an integer >= 1"),
 ])
 def test_selection_refuses_the_test_and_validation_starts_in_one_line(saving_run, args, message):
     result = shiprl(str(saving_run), *args, "--output", str(saving_run.parent / "out.md"),

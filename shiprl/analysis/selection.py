@@ -35,9 +35,16 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from shiprl.analysis.report import job_dirs, mean_ci95
+from shiprl.analysis.report import mean_ci95
+from shiprl.analysis.tuning import finished_jobs
 from shiprl.evaluation.baselines import make_baseline
-from shiprl.evaluation.evaluate import evaluate, load_policy, load_run_config, make_starts
+from shiprl.evaluation.evaluate import (
+    check_count,
+    evaluate,
+    load_policy,
+    load_run_config,
+    make_starts,
+)
 from shiprl.training.export import VALIDATED_DIR
 from shiprl.validation import reward_params, ship_params
 
@@ -97,10 +104,20 @@ def check_seeds(run: Path, cfg, start_seed: int) -> None:
                              "a seed of neither its validation nor its test starts")
 
 
-def checked_run(run: Path, start_seed: int):
-    """The run's config, after the checks that need no rollout: a run folder of random starts
-    with validated policies, each with its row in ``evaluations.csv``, and held-out starts
-    that are neither its validation nor its test starts."""
+@dataclass
+class CheckedRun:
+    """A run folder that passed :func:`checked_run`, with what the checks read."""
+
+    run: Path
+    cfg: object  # the run's config
+    rows: dict[int, tuple[float, float]]  # its evaluations.csv (run_validations)
+    policies: list[tuple[int, Path]]  # its validated policies (validated_policies)
+
+
+def checked_run(run: Path, start_seed: int) -> CheckedRun:
+    """The run, after the checks that need no rollout: a run folder of random starts with
+    validated policies, each with its row in ``evaluations.csv``, and held-out starts that
+    are neither its validation nor its test starts."""
     cfg = load_run_config(run)
     if cfg is None:
         raise FileNotFoundError(f"{run}: not a run folder (no .hydra/config.yaml)")
@@ -108,29 +125,30 @@ def checked_run(run: Path, start_seed: int):
         raise ValueError(f"{run}: trained with init={cfg.env.init}: selection is studied on "
                          "random starts (init=random)")
     check_seeds(run, cfg, start_seed)
-    rows = run_validations(run)
-    for frames, path in validated_policies(run):
+    rows, policies = run_validations(run), validated_policies(run)
+    for frames, path in policies:
         if frames not in rows:
             raise ValueError(f"{path}: no row of {frames} frames in {run}/evaluations.csv")
-    return cfg
+    return CheckedRun(run, cfg, rows, policies)
 
 
-def score_run(run: Path, cfg, validation_starts: int, num_starts: int, start_seed: int,
+def score_run(checked: CheckedRun, validation_starts: int, num_starts: int, start_seed: int,
               log=print) -> tuple[list[Scored], tuple[float, float]]:
     """Every validated policy of a checked run scored, and the baseline on the held-out
     starts."""
+    run, cfg = checked.run, checked.cfg
     params, reward = ship_params(cfg), reward_params(cfg)
     validation_seed = int(cfg.eval.validation_seed)
     sets = {"validation": (make_starts("random", validation_starts, validation_seed, params),
                            validation_seed),
             "held_out": (make_starts("random", num_starts, start_seed, params), start_seed)}
-    rows = run_validations(run)
     scored = []
-    for frames, path in validated_policies(run):
+    for frames, path in checked.policies:
         policy = load_policy(path, params)
         rates = {name: _rate(evaluate(policy, starts, params, reward, seed)[1])
                  for name, (starts, seed) in sets.items()}
-        scored.append(Scored(frames, rows[frames], rates["validation"], rates["held_out"]))
+        scored.append(Scored(frames, checked.rows[frames], rates["validation"],
+                             rates["held_out"]))
         log(f"{run}: {path.name}: validation {rates['validation'][0]:.4f}, "
             f"held-out {rates['held_out'][0]:.4f}")
     baseline = "cog_pursuit" if params.has_current else "pursuit"
@@ -158,13 +176,13 @@ def build_table(runs: list[Path], validation_starts: int = DEFAULT_VALIDATION_ST
                 num_starts: int = DEFAULT_NUM_STARTS, start_seed: int = DEFAULT_START_SEED,
                 log=print) -> str:
     """The Markdown tables described in the module's docstring."""
-    for name, value in (("--validation-starts", validation_starts), ("--num-starts", num_starts)):
-        if value < 1:
-            raise ValueError(f"{name} {value} is invalid: expected a number of starts >= 1")
-    configs = [checked_run(run, start_seed) for run in runs]  # every run, before any work
+    check_count("--validation-starts", validation_starts)
+    check_count("--num-starts", num_starts)
+    checked = [checked_run(run, start_seed) for run in runs]  # every run, before any work
     lines, chosen, bases = [], {}, []
-    for run, cfg in zip(runs, configs, strict=True):
-        scored, base = score_run(run, cfg, validation_starts, num_starts, start_seed, log)
+    for one in checked:
+        run, cfg = one.run, one.cfg
+        scored, base = score_run(one, validation_starts, num_starts, start_seed, log)
         bases.append(base[0])
         lines += [f"### {run} ({cfg.algo.name}, seed {cfg.seed})", "",
                   f"| frames | validation ({cfg.eval.validation_starts}, the run's) | "
@@ -197,14 +215,8 @@ def run_folders(folders: list[Path]) -> list[Path]:
     for folder in folders:
         if not folder.is_dir():
             raise FileNotFoundError(f"{folder}: no such folder")
-        if (folder / ".hydra" / "config.yaml").is_file():
-            runs.append(folder)
-        else:
-            jobs = [j for j in job_dirs(folder) if (j / "summary.json").is_file()]
-            if not jobs:
-                raise ValueError(f"{folder}: neither a run folder nor a multirun folder "
-                                 "with finished jobs")
-            runs += jobs
+        runs += ([folder] if (folder / ".hydra" / "config.yaml").is_file()
+                 else finished_jobs(folder))
     return runs
 
 

@@ -183,17 +183,22 @@ def evaluation_label(cfg: DictConfig, params: ShipParams, split: str) -> str:
     return f"{len(starts)} {what} (seed {evaluation_seed(cfg, split)})"
 
 
+def export_weights(greedy, state: dict, params: ShipParams, path: Path) -> Path:
+    """Export a copy of ``greedy`` holding the weights ``state`` (a validated policy), in
+    the contract of ``policy.pt``; ``greedy`` itself keeps its own."""
+    module = copy.deepcopy(greedy)
+    module.load_state_dict(state)
+    return export_policy(module, params.max_rate, path, observation_layout(params))
+
+
 def validated_policy_saver(greedy, params: ShipParams, run_dir: Path):
     """``(weights, frames) ->`` export ``greedy`` with those weights as
     ``validated/policy_<frames>.pt``, in the contract of ``policy.pt`` (eval.save_policies)."""
     folder = Path(run_dir) / VALIDATED_DIR
-    layout = observation_layout(params)
 
     def save(state: dict, frames: int) -> None:
         folder.mkdir(exist_ok=True)
-        module = copy.deepcopy(greedy)
-        module.load_state_dict(state)
-        export_policy(module, params.max_rate, folder / f"policy_{frames}.pt", layout)
+        export_weights(greedy, state, params, folder / f"policy_{frames}.pt")
 
     return save
 
@@ -412,9 +417,8 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
     max_rate, layout = graph.params.max_rate, observation_layout(graph.params)
     last_path = export_policy(last, max_rate, run_dir / "policy_last.pt", layout)
     if cfg.trainer.select_best:
-        best = copy.deepcopy(last)
-        best.load_state_dict(evaluator.best_state)
-        policy_path = export_policy(best, max_rate, run_dir / "policy.pt", layout)
+        policy_path = export_weights(last, evaluator.best_state, graph.params,
+                                     run_dir / "policy.pt")
     else:
         policy_path = export_policy(last, max_rate, run_dir / "policy.pt", layout)
     worker = evaluator.worker  # tests policy_last.pt while this process tests policy.pt
