@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 from pathlib import Path
 
 import pytest
@@ -112,3 +113,15 @@ def test_selection_names_the_option_a_run_without_validated_policies_lacks(tmp_p
     result = shiprl(str(run_dir), cwd=tmp_path, module="shiprl.selection")
     assert result.returncode == 2
     assert "eval.save_policies=true" in result.stderr
+
+
+def test_selection_takes_the_finished_jobs_of_a_multirun_folder(saving_run, tmp_path):
+    sweep = tmp_path / "sweep"
+    shutil.copytree(saving_run, sweep / "0")
+    (sweep / "1").mkdir()  # a job that has not finished: no summary.json, so not taken
+    (sweep / "1" / "episodes.csv").write_text("episode,frames\n")
+    result = shiprl(str(sweep), "--validation-starts", "8", "--num-starts", "8",
+                    cwd=tmp_path, module="shiprl.selection")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert re.findall(r"^### (\S+) \(", result.stdout, re.M) == [str(sweep / "0")]
+    assert "over 1 run(s)" in result.stdout
