@@ -24,12 +24,30 @@ def test_ddpg_update_flops_count_every_product_of_ddpgloss():
     assert ("fwd", 256, 401, 300) in gemms and ("dw", 300, 256, 401) in gemms
 
 
-def test_flop_bound_is_the_inverse_of_the_summed_gemm_times():
-    gemms = [("fwd", 8, 4, 4), ("dx", 8, 4, 4), ("dw", 4, 8, 4)]
-    flops, gflops, bound = bench.flop_bound(gemms)
-    assert flops == 3 * 2 * 8 * 4 * 4
-    assert gflops > 0 and bound > 0
-    assert bound == pytest.approx(gflops * 1e9 / flops)  # updates/s = rate / FLOPs
+def test_the_bound_runner_makes_exactly_the_listed_products_in_order(monkeypatch):
+    gemms = [("fwd", 8, 4, 3), ("dx", 8, 3, 4), ("dw", 3, 8, 4), ("fwd", 8, 4, 3)]
+    assert bench.gemm_flops(gemms) == 4 * 2 * 8 * 4 * 3
+    run = bench.gemm_runner(gemms, updates=2)
+    calls = []
+    real_addmm, real_mm = torch.addmm, torch.mm
+
+    def addmm(b, x, w):
+        calls.append(("fwd", *x.shape, w.shape[1]))
+        return real_addmm(b, x, w)
+
+    def mm(a, b):
+        calls.append(("mm", *a.shape, b.shape[1]))
+        return real_mm(a, b)
+
+    monkeypatch.setattr(torch, "addmm", addmm)
+    monkeypatch.setattr(torch, "mm", mm)
+    assert run() == 2
+    # (m, k, n) of y[m, n] = x[m, k] W[k, n] for each kind, twice over: dx = dy[8, 3] W[3, 4],
+    # dw = dy^T[3, 8] x[8, 4]
+    once = [("fwd", 8, 4, 3), ("mm", 8, 3, 4), ("mm", 3, 8, 4), ("fwd", 8, 4, 3)]
+    assert calls == once * 2
+    with pytest.raises(ValueError, match="kind='bmm' is invalid"):
+        bench.gemm_op("bmm", 2, 2, 2)
 
 
 def test_sb3_runner_is_none_without_stable_baselines3(monkeypatch):

@@ -31,9 +31,10 @@ at 1,048,576) rollout and Collector are left out and T is 10.
 Section ``optim``: optimisation steps per second (batch 256, the paper's sizes) of the
 pipeline's learners, of its DDPG update as it ran before :mod:`shiprl.training.compile`, of a plain
 PyTorch DDPG loop and of Stable-Baselines3's DDPG, TD3 and SAC (``pip install .[bench]``), all
-round-robin in one process, for each ``--optim-threads``; and the FLOP bound: torch sgemm
-timed at every matrix product of the DDPG update (forward and backward, batch 256) gives the
-measured GFLOP/s, and the update's FLOP count divided by it the updates/s bound.
+round-robin in one process, for each ``--optim-threads``; and the FLOP bound: every matrix
+product of the DDPG update (forward and backward, batch 256) as torch sgemm calls and nothing
+else (:func:`gemm_runner`), timed in the same round-robin, gives the updates/s bound and,
+times the update's FLOP count, the machine's sgemm GFLOP/s.
 
 Section ``train``: end-to-end training throughput of each learner.
 """
@@ -283,6 +284,7 @@ def env_section(args: argparse.Namespace) -> None:
 
 # ----------------------------------------------------------------------------- learning
 BATCH = 256
+BOUND = "FLOP bound, DDPG (its sgemms only)"  # the optim table's row of gemm_runner
 SB3_MISSING = "not installed (pip install .[bench])"
 
 
@@ -487,46 +489,46 @@ def ddpg_update_gemms(batch: int = BATCH, features: int = 8, actor=(200, 200),
     return gemms
 
 
-def gemm_seconds(kind: str, m: int, k: int, n: int, repeats: int = 7,
-                 calls: int = 20) -> float:
-    """Median seconds of one torch sgemm of the shape and layout the update uses:
+def gemm_op(kind: str, m: int, k: int, n: int,
+            generator: torch.Generator | None = None) -> Callable[[], torch.Tensor]:
+    """One torch sgemm of the shape and layout the update uses, on operands drawn once:
     ``addmm(b, x, W.t())`` (fwd), ``mm(dy, W)`` (dx), ``mm(dy.t(), x)`` (dw)."""
-    g = torch.Generator().manual_seed(0)
+    g = generator if generator is not None else torch.Generator().manual_seed(0)
     if kind == "fwd":  # x [m, k], W [n, k]
         x, w, b = torch.randn(m, k, generator=g), torch.randn(n, k, generator=g), torch.randn(n)
-
-        def op():
-            return torch.addmm(b, x, w.t())
-    elif kind == "dx":  # dy [m, k] @ W [k, n]
+        return lambda: torch.addmm(b, x, w.t())
+    if kind == "dx":  # dy [m, k] @ W [k, n]
         dy, w = torch.randn(m, k, generator=g), torch.randn(k, n, generator=g)
-
-        def op():
-            return torch.mm(dy, w)
-    else:  # dw: dy^T [m, k] (dy [k, m]) @ x [k, n]
+        return lambda: torch.mm(dy, w)
+    if kind == "dw":  # dy^T [m, k] (dy [k, m]) @ x [k, n]
         dy, x = torch.randn(k, m, generator=g), torch.randn(k, n, generator=g)
-
-        def op():
-            return torch.mm(dy.t(), x)
-    for _ in range(3):
-        op()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(calls):
-            op()
-        times.append((time.perf_counter() - start) / calls)
-    return statistics.median(times)
+        return lambda: torch.mm(dy.t(), x)
+    raise ValueError(f"kind={kind!r} is invalid: expected 'fwd', 'dx' or 'dw'")
 
 
-def flop_bound(gemms) -> tuple[float, float, float]:
-    """(FLOPs of one update, measured sgemm GFLOP/s over its products, updates/s bound)."""
-    seconds: dict[tuple, float] = {}
-    for gemm in gemms:
-        if gemm not in seconds:
-            seconds[gemm] = gemm_seconds(*gemm)
-    total = sum(seconds[g] for g in gemms)
-    flops = sum(2 * m * k * n for _, m, k, n in gemms)
-    return flops, flops / total / 1e9, 1.0 / total
+def gemm_flops(gemms) -> int:
+    """FLOPs of the matrix products ``gemms`` (2 m k n each)."""
+    return sum(2 * m * k * n for _, m, k, n in gemms)
+
+
+def gemm_runner(gemms, updates: int) -> Callable[[], int]:
+    """The FLOP bound as a runner: every matrix product of ``gemms``, in order, ``updates``
+    times per call, and nothing else. Its rate is the updates/s of an update that did only
+    its sgemms, at the speed torch's sgemm has on this machine at that moment; timed
+    round-robin beside the updates it bounds, since this machine's speed moves by up to 1.7x
+    within seconds (Speed, README), and a bound timed apart from them makes their ratio one of
+    two moments."""
+    generator = torch.Generator().manual_seed(0)
+    ops = {gemm: gemm_op(*gemm, generator=generator) for gemm in dict.fromkeys(gemms)}
+    sequence = [ops[gemm] for gemm in gemms]
+
+    def run() -> int:
+        for _ in range(updates):
+            for op in sequence:
+                op()
+        return updates
+
+    return run
 
 
 @section("optim")
@@ -552,6 +554,7 @@ def optim_section(args: argparse.Namespace) -> None:
             "sac", steps, overrides=("optimizer.fused=true", "algo.fused_loss=false")),
         "SB3 SAC": sb3_update_runner("sac", steps),
         "DDPG (plain PyTorch)": plain_ddpg_runner(steps),
+        BOUND: gemm_runner(ddpg_update_gemms(), steps),
     }
     compile_seconds = {}
     if args.compile:
@@ -564,13 +567,11 @@ def optim_section(args: argparse.Namespace) -> None:
             runners[f"{algo.upper()} (pipeline, compiled)"] = run
     present = {k: v for k, v in runners.items() if v is not None}
     before = torch.get_num_threads()
-    gemms = ddpg_update_gemms()
+    flops = gemm_flops(ddpg_update_gemms())
     table: dict[int, dict[str, float]] = {}
-    bounds: dict[int, tuple[float, float, float]] = {}
     for threads in args.optim_threads:
         torch.set_num_threads(threads)
         table[threads] = median_rates(present, args.repeats)
-        bounds[threads] = flop_bound(gemms)
     torch.set_num_threads(before)
     header = ["", *(f"{t} thread{'s' if t > 1 else ''}" for t in args.optim_threads)]
     rows = []
@@ -585,12 +586,10 @@ def optim_section(args: argparse.Namespace) -> None:
         rows.append([name] + ["-" if base not in present else
                               f"{table[t][name.split()[0] + ' (pipeline)'] / table[t][base]:.2f}"
                               for t in args.optim_threads])
-    rows.append(["sgemm GFLOP/s (DDPG update's shapes)"]
-                + [f"{bounds[t][1]:.1f}" for t in args.optim_threads])
-    rows.append([f"FLOP bound, DDPG ({bounds[args.optim_threads[0]][0] / 1e6:.0f} MFLOP)"]
-                + [f"{bounds[t][2]:.0f}" for t in args.optim_threads])
+    rows.append([f"sgemm GFLOP/s (the bound's {flops / 1e6:.0f} MFLOP per update)"]
+                + [f"{table[t][BOUND] * flops / 1e9:.1f}" for t in args.optim_threads])
     rows.append(["DDPG pipeline / FLOP bound"]
-                + [f"{table[t]['DDPG (pipeline)'] / bounds[t][2]:.0%}"
+                + [f"{table[t]['DDPG (pipeline)'] / table[t][BOUND]:.0%}"
                    for t in args.optim_threads])
     print_table(header, rows)
     for algo, seconds in compile_seconds.items():
