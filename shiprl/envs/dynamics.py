@@ -35,6 +35,7 @@ __all__ = [
     "CurrentParams",
     "CourseParams",
     "wrap_angle",
+    "wrap_turn",
     "check_action",
     "clip_action",
     "euler_step",
@@ -251,6 +252,27 @@ def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
     return torch.where(shifted < 0, shifted + turn, shifted) - math.pi
 
 
+def wrap_turn(angle: torch.Tensor) -> torch.Tensor:
+    """Wrap angles within one turn of [-pi, pi) (so in [-3 pi, 3 pi)) to [-pi, pi): the values
+    of :func:`wrap_angle` bit for bit, without its ``fmod``.
+
+    Every angle the step wraps lies there: the new heading theta + D theta_dot of a heading in
+    [-pi, pi) (each start is wrapped, :func:`shiprl.envs.ship_env.validated_starts`), and the
+    difference of two angles in [-pi, pi]. For s = angle + pi in [-2 pi, 4 pi), where s is
+    at least one turn from [0, 2 pi), adding or subtracting 2 pi once is exact (Sterbenz: |s|
+    and 2 pi within a factor 2), as ``fmod``'s result is, so the two agree exactly (a test
+    compares them on both float types, eager and compiled); ``fmod`` is the costliest
+    operation of a compiled step (one
+    vectorised ``fmod`` of a million floats takes about as long as a sine and a cosine
+    together; env.compile runs 1.2x faster without it, README, Speed). An angle beyond
+    that range is only brought one turn closer: use :func:`wrap_angle` for arbitrary ones."""
+    turn = 2.0 * math.pi
+    shifted = angle + math.pi
+    shifted = torch.where(shifted >= turn, shifted - turn,
+                          torch.where(shifted <= -turn, shifted + turn, shifted))
+    return torch.where(shifted < 0, shifted + turn, shifted) - math.pi
+
+
 def check_action(action: torch.Tensor, params: ShipParams) -> None:
     """Raise a ValueError naming the non-finite values of ``action`` (one host check)."""
     if not bool(torch.isfinite(action).all()):
@@ -288,7 +310,7 @@ def euler_step(state: torch.Tensor, rate: torch.Tensor, params: ShipParams,
         (
             x + dx,
             y + dy,
-            wrap_angle(theta + params.dt * theta_dot),
+            wrap_turn(theta + params.dt * theta_dot),
             theta_dot + params.dt * (rate - theta_dot) / params.time_constant,
         ),
         dim=0,
@@ -351,7 +373,7 @@ def gate_bearing_error(state: torch.Tensor, params: ShipParams,
                        gate: torch.Tensor | None = None) -> torch.Tensor:
     """Heading error towards the gate centre, wrap(bearing - theta), in [-pi, pi); ``gate``
     [..., 4] (ax, ay, bx, by) per ship, or the paper's gate of ``params``."""
-    return wrap_angle(_gate_bearing(state, params, gate) - state[..., 2])
+    return wrap_turn(_gate_bearing(state, params, gate) - state[..., 2])
 
 
 def track_reward(state: torch.Tensor, current: torch.Tensor, params: ShipParams,
@@ -361,7 +383,7 @@ def track_reward(state: torch.Tensor, current: torch.Tensor, params: ShipParams,
     V (sin theta, cos theta) + c. Under a current, pointing the heading at the gate (what
     the paper's reward pays for) lets the water carry the ship past it; pointing the ground
     track at it is the course-over-ground pursuit. Without a current it is the paper's."""
-    angle = wrap_angle(_gate_bearing(state, params, gate) - _track_angle(state, current, params))
+    angle = wrap_turn(_gate_bearing(state, params, gate) - _track_angle(state, current, params))
     return torch.exp(-((angle / math.pi) ** 2))
 
 
@@ -386,8 +408,8 @@ def span_reward(state: torch.Tensor, params: ShipParams, current: torch.Tensor |
     ax, ay, bx, by = _gate_ends(params, gate)
     x, y = state[..., 0], state[..., 1]
     track = _track_angle(state, current, params)
-    to_a = wrap_angle(torch.atan2(ax - x, ay - y) - track)
-    to_b = wrap_angle(torch.atan2(bx - x, by - y) - track)
+    to_a = wrap_turn(torch.atan2(ax - x, ay - y) - track)
+    to_b = wrap_turn(torch.atan2(bx - x, by - y) - track)
     # The segment subtends less than pi from any point off it: the track is inside its span
     # when the two ends lie on either side of it, less than pi apart.
     inside = (to_a * to_b <= 0) & (to_a.abs() + to_b.abs() <= math.pi)
