@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from shiprl.envs import dynamics
 from shiprl.envs.dynamics import (
     ShipParams,
     StepResult,
@@ -117,39 +118,38 @@ def test_wrap_angle_keeps_the_remainder_values_bit_for_bit(dtype, compiled):
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-@pytest.mark.parametrize("compiled", [False, True])
-def test_the_one_turn_wrap_gives_the_remainder_values_bit_for_bit(dtype, compiled):
-    # Within one turn of [-pi, pi), wrap_turn must give exactly what the seeded runs were
-    # computed with, torch.remainder(a + pi, 2 pi) - pi: every float near the boundaries
-    # where it adds or subtracts a turn, and a dense sweep of the whole range.
+@pytest.mark.parametrize("how", ["one turn, eager", "wrap_turn, eager", "wrap_turn, compiled"])
+def test_the_one_turn_wrap_gives_the_remainder_values_bit_for_bit(dtype, how):
+    # Within one turn of [-pi, pi), the step's wrap must give exactly what the seeded runs
+    # were computed with, torch.remainder(a + pi, 2 pi) - pi: the 64 floats on each side of
+    # every boundary where it adds or subtracts a turn, and a dense sweep of the whole range.
     turn = 2.0 * math.pi
     generator = torch.Generator().manual_seed(11)
     dense = (torch.rand(200_000, generator=generator, dtype=dtype) * 2 - 1) * 3 * math.pi
     edges = []
-    for edge in (-3 * math.pi, -math.pi, math.pi, 3 * math.pi - 1e-6, 0.0):
-        around = torch.tensor(edge, dtype=dtype)
-        steps = [around]
-        for direction in (-1.0, 1.0):
-            value = around
-            for _ in range(64):  # the 64 floats on each side of the boundary
-                value = torch.nextafter(value, torch.tensor(direction * 10.0, dtype=dtype))
-                steps.append(value)
-        edges.append(torch.stack(steps))
-    special = torch.tensor([0.0, -0.0, math.pi, -math.pi, -3 * math.pi, -turn, turn],
-                           dtype=dtype)
+    for edge in (-3 * math.pi, -math.pi, math.pi, 3 * math.pi, 0.0):
+        values = [torch.tensor(edge, dtype=dtype)]
+        for direction in (-10.0, 10.0):
+            value = values[0]
+            for _ in range(64):
+                value = torch.nextafter(value, torch.tensor(direction, dtype=dtype))
+                values.append(value)
+        edges.append(torch.stack(values))
+    special = torch.tensor([0.0, -0.0, math.pi, -math.pi, -turn, turn], dtype=dtype)
     angles = torch.cat([dense, *edges, special])
     angles = angles[(angles >= -3 * math.pi) & (angles < 3 * math.pi)]
     expected = torch.remainder(angles + math.pi, turn) - math.pi
-    wrap = torch.compile(wrap_turn, dynamic=False) if compiled else wrap_turn
+    wrap = {"one turn, eager": dynamics._wrap_one_turn, "wrap_turn, eager": wrap_turn,
+            "wrap_turn, compiled": torch.compile(wrap_turn, dynamic=False)}[how]
     got = wrap(angles)
     assert torch.equal(got, expected)
     assert torch.equal(torch.signbit(got), torch.signbit(expected))
 
 
 def test_the_one_turn_wrap_brings_a_farther_angle_only_one_turn_closer():
-    far = torch.tensor([5.5 * math.pi], dtype=torch.float64)  # documented: use wrap_angle
-    assert float(wrap_turn(far)) == pytest.approx(3.5 * math.pi)
-    assert float(wrap_angle(far)) == pytest.approx(-0.5 * math.pi)
+    far = torch.tensor([5.5 * math.pi], dtype=torch.float64)  # compiled: documented
+    assert float(dynamics._wrap_one_turn(far)) == pytest.approx(3.5 * math.pi)
+    assert float(wrap_turn(far)) == pytest.approx(-0.5 * math.pi)  # eager: wrap_angle
 
 
 def test_theta_is_wrapped_after_a_step():

@@ -254,18 +254,26 @@ def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
 
 def wrap_turn(angle: torch.Tensor) -> torch.Tensor:
     """Wrap angles within one turn of [-pi, pi) (so in [-3 pi, 3 pi)) to [-pi, pi): the values
-    of :func:`wrap_angle` bit for bit, without its ``fmod``.
+    of :func:`wrap_angle` bit for bit, and under ``torch.compile`` without its ``fmod``.
 
     Every angle the step wraps lies there: the new heading theta + D theta_dot of a heading in
     [-pi, pi) (each start is wrapped, :func:`shiprl.envs.ship_env.validated_starts`), and the
-    difference of two angles in [-pi, pi]. For s = angle + pi in [-2 pi, 4 pi), where s is
-    at least one turn from [0, 2 pi), adding or subtracting 2 pi once is exact (Sterbenz: |s|
-    and 2 pi within a factor 2), as ``fmod``'s result is, so the two agree exactly (a test
-    compares them on both float types, eager and compiled); ``fmod`` is the costliest
-    operation of a compiled step (one
-    vectorised ``fmod`` of a million floats takes about as long as a sine and a cosine
-    together; env.compile runs 1.2x faster without it, README, Speed). An angle beyond
-    that range is only brought one turn closer: use :func:`wrap_angle` for arbitrary ones."""
+    difference of two angles in [-pi, pi]. Compiled, ``fmod`` is the costliest operation of
+    the step (one vectorised ``fmod`` of a million floats takes about as long as a sine and a
+    cosine together), and :func:`_wrap_one_turn` runs env.compile 1.2x faster (README,
+    Speed); eager, one ``fmod`` kernel is cheaper than its selects, so eager torch runs
+    :func:`wrap_angle` itself. Compiled, an angle beyond that range is brought only one turn
+    closer."""
+    if not torch.compiler.is_compiling():
+        return wrap_angle(angle)
+    return _wrap_one_turn(angle)
+
+
+def _wrap_one_turn(angle: torch.Tensor) -> torch.Tensor:
+    """:func:`wrap_angle` by adding or subtracting one turn. For s = angle + pi in
+    [-2 pi, 4 pi), where s is at least one turn from [0, 2 pi), adding or subtracting 2 pi
+    once is exact (Sterbenz: |s| and 2 pi within a factor 2), as ``fmod``'s result is, so the
+    two agree exactly (a test compares them on both float types, eager and compiled)."""
     turn = 2.0 * math.pi
     shifted = angle + math.pi
     shifted = torch.where(shifted >= turn, shifted - turn,
