@@ -50,6 +50,31 @@ def test_the_bound_runner_makes_exactly_the_listed_products_in_order(monkeypatch
         bench.gemm_op("bmm", 2, 2, 2)
 
 
+def test_the_optim_table_divides_rates_of_the_same_round_robin(monkeypatch, capsys):
+    # The runners replaced by stand-ins and the timing by fixed rates: the table must divide
+    # the pipeline's rate by the bound row's rate of the same median_rates call, and give the
+    # bound's sgemm rate as that rate times the update's FLOPs.
+    fake = {"DDPG (pipeline)": 90.0, bench.BOUND: 120.0, "SB3 DDPG": 60.0}
+    for name in ("pipeline_update_runner", "eager_update_runner", "sb3_update_runner",
+                 "plain_ddpg_runner"):
+        monkeypatch.setattr(bench, name, lambda *a, **k: (lambda: 1))
+    calls = []
+
+    def median_rates(runners, repeats):
+        assert bench.BOUND in runners  # timed in the same round-robin as the updates
+        calls.append(torch.get_num_threads())
+        return {name: fake.get(name, 1.0) for name in runners}
+
+    monkeypatch.setattr(bench, "median_rates", median_rates)
+    bench.optim_section(bench.parse_args(["--optim-threads", "1", "--repeats", "1"]))
+    rows = {line.split("|")[1].strip(): line.split("|")[2].strip()
+            for line in capsys.readouterr().out.splitlines() if line.startswith("|")}
+    assert calls == [1]
+    assert rows["DDPG pipeline / FLOP bound"] == "75%"
+    assert rows["DDPG pipeline / SB3 DDPG"] == "1.50"
+    assert rows["sgemm GFLOP/s (the bound's 462 MFLOP per update)"] == "55.4"  # 120 x 461.8M
+
+
 def test_sb3_runner_is_none_without_stable_baselines3(monkeypatch):
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import raises ImportError
     assert bench.sb3_update_runner("ddpg", 1) is None
