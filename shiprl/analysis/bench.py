@@ -540,6 +540,7 @@ def optim_section(args: argparse.Namespace) -> None:
     steps = 50
     print(f"## optim: optimisation steps/s (batch {BATCH}, paper sizes), median of "
           f"{args.repeats} repeats of {steps} steps, round-robin in one process")
+    gemms = ddpg_update_gemms()  # the bound's products, run and counted
     runners: dict[str, Callable[[], int] | None] = {
         "DDPG (pipeline)": pipeline_update_runner("ddpg", steps),
         "DDPG (before)": eager_update_runner("ddpg", steps),
@@ -554,7 +555,7 @@ def optim_section(args: argparse.Namespace) -> None:
             "sac", steps, overrides=("optimizer.fused=true", "algo.fused_loss=false")),
         "SB3 SAC": sb3_update_runner("sac", steps),
         "DDPG (plain PyTorch)": plain_ddpg_runner(steps),
-        BOUND: gemm_runner(ddpg_update_gemms(), steps),
+        BOUND: gemm_runner(gemms, steps),
     }
     compile_seconds = {}
     if args.compile:
@@ -567,7 +568,7 @@ def optim_section(args: argparse.Namespace) -> None:
             runners[f"{algo.upper()} (pipeline, compiled)"] = run
     present = {k: v for k, v in runners.items() if v is not None}
     before = torch.get_num_threads()
-    flops = gemm_flops(ddpg_update_gemms())
+    flops = gemm_flops(gemms)
     table: dict[int, dict[str, float]] = {}
     for threads in args.optim_threads:
         torch.set_num_threads(threads)
