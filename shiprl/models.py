@@ -16,7 +16,11 @@ from torch import nn
 from shiprl.envs.dynamics import ShipParams
 from shiprl.envs.task import over_ground_heading
 
-FEATURES = ("state", "gate", "cog")
+FEATURES = ("state", "gate", "cog", "wall")
+
+#: m: the length over which the ``"wall"`` features fall by e: a ship 25 m from a wall reads
+#: 0.61, at 50 m 0.37, at 100 m 0.14, where (x, y) scaled to [-1, 1] moves by 0.05 per 25 m
+WALL_SCALE = 50.0
 
 
 class StateFeatures(nn.Module):
@@ -30,7 +34,12 @@ class StateFeatures(nn.Module):
     also the error of the ground track (the direction of (u, v)) towards it. ``"cog"`` is
     ``"gate"`` and, with a current, the error of the heading the course-over-ground pursuit
     steers (:func:`shiprl.envs.task.over_ground_heading`: the current estimated
-    and compensated), as sin, cos; without a current it is ``"gate"``.
+    and compensated), as sin, cos; without a current it is ``"gate"``. ``"wall"`` is
+    ``"gate"`` and the nearness of each wall, ``exp(-distance / WALL_SCALE)`` for the west,
+    east, south and north walls: the starts that some controller saves and the learners lose
+    lie 20-30 m from a wall, heading out (README, "How close to the attainable"), where
+    whether a hard turn still clears the wall turns on a few metres that the scaled (x, y)
+    barely tell apart.
     """
 
     def __init__(self, params: ShipParams, kind: str = "state"):
@@ -38,18 +47,22 @@ class StateFeatures(nn.Module):
         if kind not in FEATURES:
             raise ValueError(f"features={kind!r} is invalid: expected one of {FEATURES}")
         self.kind = kind
-        self.use_gate = kind in ("gate", "cog")
+        self.use_gate = kind in ("gate", "cog", "wall")
+        self.use_wall = kind == "wall"
         self.use_current = params.has_current
         self.use_cog = kind == "cog" and params.has_current
         self.dt = params.dt
         self.use_course = params.has_course
         self.half = params.field_size / 2
+        self.field = params.field_size
+        self.wall_scale = WALL_SCALE
         self.max_rate = params.max_rate
         self.speed = params.speed
         self.gate_x, self.gate_y = params.gate_centre
         self.gates_at = 6 if self.use_current else 4  # where the gates start in the layout
         self.out_features = (5 + 2 * self.use_current + 8 * self.use_course
-                             + (3 + 2 * self.use_current) * self.use_gate + 2 * self.use_cog)
+                             + (3 + 2 * self.use_current) * self.use_gate + 2 * self.use_cog
+                             + 4 * self.use_wall)
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
         x, y, theta, rate = state[..., 0], state[..., 1], state[..., 2], state[..., 3]
@@ -80,6 +93,9 @@ class StateFeatures(nn.Module):
             if self.use_cog:
                 wanted = over_ground_heading(dx, dy, state, self.speed, self.dt) - theta
                 feats += [torch.sin(wanted), torch.cos(wanted)]
+        if self.use_wall:
+            for distance in [x, self.field - x, y, self.field - y]:
+                feats.append(torch.exp(-distance / self.wall_scale))
         return torch.stack(feats, -1)
 
 

@@ -140,3 +140,18 @@ def test_ddpg_targets_mask_terminal_states_and_bootstrap_truncated_ones():
     data = batch(16, truncated=True)
     truncated = loss.value_estimator.value_estimate(data, target_params=loss._cached_target_params)
     assert not torch.allclose(truncated, torch.ones(16, 1))  # 1 + gamma * Q'(s', mu'(s'))
+
+
+def test_wall_features_add_the_nearness_of_each_wall():
+    """A ship 25 m from the west wall and 100 m from the south one (field 1000 m): the four
+    new columns are exp(-d / 50) of its distances to the west, east, south and north walls,
+    after the "gate" features unchanged; the scripted policy takes them too."""
+    state = torch.tensor([[25.0, 100.0, 0.3, 0.01]])
+    wall, gate = StateFeatures(PARAMS, "wall"), StateFeatures(PARAMS, "gate")
+    out = wall(state)
+    assert out.shape[-1] == wall.out_features == gate.out_features + 4
+    torch.testing.assert_close(out[:, :-4], gate(state))
+    expected = [math.exp(-d / 50.0) for d in (25.0, 975.0, 100.0, 900.0)]
+    torch.testing.assert_close(out[0, -4:], torch.tensor(expected))
+    scripted = torch.jit.script(NAFPolicy(NAFNetwork(PARAMS, features="wall")))
+    assert scripted(state).shape == (1, 1)

@@ -4,7 +4,7 @@ defaults:
 name: naf                    # learner name (shiprl.algorithms.ALGORITHMS)
 gamma: 0.99                  # discount factor
 tau: 0.001                   # soft target update rate
-features: gate               # network input: "gate" (normalised state + bearing and distance to the gate), "cog" (gate + the course-over-ground pursuit's heading error under a current) or "state"
+features: gate               # network input: "gate" (normalised state + bearing and distance to the gate), "cog" (gate + the course-over-ground pursuit's heading error under a current), "wall" (gate + the nearness of each wall) or "state"
 noise: ou                    # exploration noise: ou (the paper's) | gaussian | none (see the exploration section)
 prior: none                  # none | pursuit | cog_pursuit: learn a correction added to that baseline's action (residual learning; shiprl/training/residual.py)
 fused_loss: true             # NAFLoss's values and gradients bit for bit, without its tensordict work (shiprl.algorithms.fused); false: NAFLoss as it is

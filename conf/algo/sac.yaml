@@ -7,7 +7,7 @@ defaults:
 name: sac                    # learner name (shiprl.algorithms.ALGORITHMS)
 gamma: 0.99                  # discount factor
 tau: 0.005                   # soft target update rate of the critics
-features: gate               # network input: "gate" (normalised state + bearing and distance to the gate), "cog" (gate + the course-over-ground pursuit's heading error under a current) or "state"
+features: gate               # network input: "gate" (normalised state + bearing and distance to the gate), "cog" (gate + the course-over-ground pursuit's heading error under a current), "wall" (gate + the nearness of each wall) or "state"
 noise: none                  # exploration: none, the stochastic actor explores (ou | gaussian add noise)
 prior: none                  # none | pursuit | cog_pursuit: learn a correction added to that baseline's action (residual learning; shiprl/training/residual.py)
 clip_grad_norm: null         # gradient-norm clipping (null = none)
