@@ -50,6 +50,29 @@ def policy_layout(module) -> list[str]:
     return list(getattr(module, "observation_layout", STATE_LAYOUT))
 
 
+def _exported(policy: nn.Module, max_rate: float,
+              observation_layout: list[str] | tuple[str, ...]) -> ExportedPolicy:
+    module = ExportedPolicy(copy.deepcopy(policy).cpu().eval(), max_rate, observation_layout)
+    for p in module.parameters():
+        p.requires_grad_(False)
+    return module
+
+
+def check_exportable(policy: nn.Module, max_rate: float,
+                     observation_layout: list[str] | tuple[str, ...] = tuple(STATE_LAYOUT)
+                     ) -> None:
+    """Script ``policy`` as :func:`export_policy` would, writing nothing, before training.
+
+    TorchScript compiles a module class from its source file, read when the class is first
+    scripted in the process, and reuses that compilation afterwards. A run exports at every
+    validation and at the end; scripting once at its start means a policy that cannot be
+    exported fails before any frame is trained, and the exports of a long run are compiled
+    from the code it trained with, not from whatever the source files hold by the time it
+    ends (edited, or another branch checked out: the export would fail, or script other
+    code, and a joblib sweep's worker cannot even send that error back)."""
+    torch.jit.script(_exported(policy, max_rate, observation_layout))
+
+
 def export_policy(policy: nn.Module, max_rate: float, path: str | Path,
                   observation_layout: list[str] | tuple[str, ...] = tuple(STATE_LAYOUT)) -> Path:
     """Script a copy of ``policy`` (in eval mode, on the CPU) and save it to ``path``.
@@ -58,10 +81,7 @@ def export_policy(policy: nn.Module, max_rate: float, path: str | Path,
     ``policy.pt`` is never left half-written.
     """
     path = Path(path)
-    module = ExportedPolicy(copy.deepcopy(policy).cpu().eval(), max_rate, observation_layout)
-    for p in module.parameters():
-        p.requires_grad_(False)
-    scripted = torch.jit.script(module)
+    scripted = torch.jit.script(_exported(policy, max_rate, observation_layout))
     tmp = path.with_name(path.name + ".tmp")
     scripted.save(str(tmp))
     tmp.replace(path)

@@ -36,7 +36,7 @@ from shiprl.envs.task import observation_layout, sample_currents
 from shiprl.evaluation.rollout import rollout, success_by_current, summarize
 from shiprl.provenance import provenance
 from shiprl.training.compile import compile_policy
-from shiprl.training.export import VALIDATED_DIR, export_policy
+from shiprl.training.export import VALIDATED_DIR, check_exportable, export_policy
 from shiprl.training.hooks import (
     ActionCheck,
     EpisodeRecorder,
@@ -350,6 +350,7 @@ def prepare(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> Train
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     graph = build(cfg, run_dir)
+    check_exportable(graph.greedy, graph.params.max_rate, observation_layout(graph.params))
     if resume:
         checkpoint, damaged = resumable_checkpoint(cfg, run_dir)
         for line in damaged:
