@@ -310,6 +310,33 @@ def test_partial_reset_with_mask_changes_only_finished_ships():
     assert bool((raw["step_count"][~keep] == 0).all())
 
 
+def test_partial_reset_draws_starts_for_the_masked_ships_only():
+    """The auto-reset path (TorchRL passes only the mask to ``_reset``): the k masked ships
+    take the next k starts of the generator, uniform in the field as the paper draws them,
+    and the generator advances by those k draws, not by one per ship."""
+    p = ShipParams()
+    env = ShipSteeringEnv(num_ships=8, init="random", seed=21)
+    generator = torch.Generator().manual_seed(21)
+    first = env.reset()
+    u = torch.rand(8, 4, generator=generator)
+    assert torch.allclose(first["observation"][:, :2], u[:, :2] * p.field_size)
+    td = first.clone()
+    mask = torch.zeros(8, 1, dtype=torch.bool)
+    mask[[1, 6]] = True
+    td["done"], td["terminated"] = mask.clone(), mask.clone()  # ships 1 and 6 finished
+    out = env.maybe_reset(td)
+    u = torch.rand(2, 4, generator=generator)  # the next two draws, one per masked ship
+    low = torch.tensor([0.0, 0.0, -math.pi, -p.max_rate])
+    span = torch.tensor([p.field_size, p.field_size, 2 * math.pi, 2 * p.max_rate])
+    assert torch.allclose(out["observation"][[1, 6]], low + u * span, atol=1e-5)
+    assert torch.equal(out["observation"][[0, 2, 3, 4, 5, 7]],
+                       first["observation"][[0, 2, 3, 4, 5, 7]])
+    assert not bool(out["done"].any())
+    # the next full reset continues the same stream
+    u = torch.rand(8, 4, generator=generator)
+    assert torch.allclose(env.reset()["observation"][:, :2], u[:, :2] * p.field_size)
+
+
 def test_step_and_maybe_reset_resets_only_done_ships():
     starts = torch.tensor([
         [0.3, 500.0, -math.pi / 2, 0.0],  # leaves the field now

@@ -333,47 +333,65 @@ class ShipSteeringEnv(EnvBase):
 
     # ------------------------------------------------------------------ reset
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        """Fresh episodes for every ship, or with a ``"_reset"`` mask for the masked ships.
+
+        Only the ships that start anew draw from the generator and are observed, so the
+        collector's resets of a few finished ships among many cost what those few cost. The
+        other ships' entries are those of ``tensordict`` where it has them and zeros where it
+        does not (``EnvBase.reset`` keeps the running ships' own values either way)."""
         n, p, dev, dt = self.batch_size[0], self.params, self.device, self.dtype
+        mask = tensordict.get("_reset", None) if tensordict is not None else None
+        rows = mask.reshape(n).nonzero().squeeze(-1) if mask is not None else None
+        if rows is not None and rows.numel() == n:
+            rows = None
+        k = n if rows is None else rows.numel()  # the ships that start anew
         given = tensordict.get("start_state", None) if tensordict is not None else None
         current = None
         if given is not None:
             starts = self._validated_starts(given)
+            if rows is not None:
+                starts = starts[rows]
             if starts.shape[-1] == 6:
                 starts, current = starts[:, :4], starts[:, 4:]
         else:
-            starts = draw_starts(n, self.init, p, self._generator, dev, dt,
+            starts = draw_starts(k, self.init, p, self._generator, dev, dt,
                                  self.edge_fraction, self.edge_width)
         # drawn after the starts, in this order, from the same generator (same seed: same
         # starts, currents and courses)
         fresh = {}
         if p.has_current:
-            drawn = sample_currents(n, p, self._generator, dev, dt)
+            drawn = sample_currents(k, p, self._generator, dev, dt)
             fresh["current"] = drawn if current is None else current
         if p.has_course:
-            fresh["course"] = sample_courses(n, p, self._generator, dev, dt)
-            fresh["gates_passed"] = torch.zeros(n, 1, dtype=torch.int64, device=dev)
+            fresh["course"] = sample_courses(k, p, self._generator, dev, dt)
+            fresh["gates_passed"] = torch.zeros(k, 1, dtype=torch.int64, device=dev)
         fresh["state"] = starts
-        fresh["step_count"] = torch.zeros(n, 1, dtype=torch.int64, device=dev)
-        mask = tensordict.get("_reset", None) if tensordict is not None else None
-        if mask is not None and tensordict.get("observation", None) is not None:
-            keep = ~mask.reshape(n, 1)
-            old = {"state": tensordict.get("observation")[:, :4],
-                   **{k: tensordict.get(k) for k in fresh if k != "state"}}
-            for key, value in fresh.items():
-                shape = (n,) + (1,) * (value.dim() - 1)
-                fresh[key] = torch.where(keep.reshape(shape), old[key], value)
-        false = torch.zeros(n, 1, dtype=torch.bool, device=dev)
+        false = torch.zeros(k, 1, dtype=torch.bool, device=dev)
         out = TensorDict(
-            step_count=fresh.pop("step_count"),
+            step_count=torch.zeros(k, 1, dtype=torch.int64, device=dev),
             success=false,
             out_of_bounds=false.clone(),
             done=false.clone(),
             terminated=false.clone(),
             truncated=false.clone(),
-            batch_size=self.batch_size,
+            batch_size=torch.Size([k]),
             device=dev,
         )
-        return self._observed(out, fresh, ground=None)
+        out = self._observed(out, fresh, ground=None)
+        return out if rows is None else self._placed(out, rows, tensordict)
+
+    def _placed(self, fresh: TensorDictBase, rows: torch.Tensor,
+                tensordict: TensorDictBase) -> TensorDictBase:
+        """The whole batch with ``fresh`` (the new episodes) at ``rows``; the other rows are
+        ``tensordict``'s values of each key, or zeros for a key it does not have."""
+        n = self.batch_size[0]
+        entries = {}
+        for key, value in fresh.items():
+            old = tensordict.get(key, None)
+            full = old.clone() if old is not None else value.new_zeros((n, *value.shape[1:]))
+            full[rows] = value
+            entries[key] = full
+        return TensorDict(entries, batch_size=self.batch_size, device=self.device)
 
     def _observed(self, out: TensorDictBase, parts: dict, ground) -> TensorDictBase:
         """Write the observation (and the task's hidden keys) of ``parts`` into ``out``."""
