@@ -40,9 +40,10 @@ def test_settings_are_grouped_by_overrides_and_ranked_on_validation(tmp_path):
     other.mkdir(parents=True)
     (other / "multirun.yaml").write_text("{}\n")
     _job(other, 0, ["algo=naf", "algo.lr=5e-4"], 0, 102400, 0.976, 102400, 250.0, test=0.1)
-    _job(other, 1, ["algo.lr=5e-4", "algo=naf"], 1, 122880, 0.97, 122880, 300.0, test=0.1)
+    _job(other, 1, ["algo.lr=0.0005", "algo=naf"], 1, 122880, 0.97, 122880, 300.0, test=0.1)
     settings = load_settings(sweep)
-    assert [s.name for s in settings] == ["algo.lr=5e-4", "defaults"]
+    # 5e-4 and 0.0005 are one setting, written one way
+    assert [s.name for s in settings] == ["algo.lr=0.0005", "defaults"]
     lr, default = settings
     assert sorted(lr.seeds) == [0, 1] and sorted(default.seeds) == [0, 1, 2]
     assert default.reached_frames == [40960, 81920]
@@ -50,7 +51,7 @@ def test_settings_are_grouped_by_overrides_and_ranked_on_validation(tmp_path):
     assert "Every job's overrides: algo=naf; a setting adds its own." in table
     # updates: 256 per batch of 1024 frames from the 10th batch (10240 warm-up frames) on,
     # e.g. 102400 frames: batches 10 to 100, 91 x 256 = 23296; 122880: 111 x 256 = 28416
-    assert ("| algo.lr=5e-4 | 0, 1 | 2/2 | 112,640 | 25,856 | 225 | 0.973 (0.970) | 112,640 "
+    assert ("| algo.lr=0.0005 | 0, 1 | 2/2 | 112,640 | 25,856 | 225 | 0.973 (0.970) | 112,640 "
             "| 275 |") in table
     assert ("| defaults | 0, 1, 2 | 2/3 | 61,440 | 13,056 | 123 | 0.950 (0.900) | 95,573 "
             "| 233 |") in table
@@ -69,3 +70,14 @@ def test_a_folder_without_finished_jobs_is_refused_in_one_line(tmp_path, capsys)
     assert main([str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "not a multirun folder" not in err and "no finished" in err
+
+
+def test_overrides_group_by_their_parsed_value_not_their_spelling(tmp_path):
+    sweep = tmp_path / "sweep"
+    _job(sweep, 0, ["trainer.select_best=True"], 0, None, 0.9, 1024, 5.0)
+    _job(sweep, 1, ["trainer.select_best=true"], 1, None, 0.8, 1024, 5.0)
+    _job(sweep, 2, ["trainer.select_best=false", "algo.noise='ou'"], 2, None, 0.7, 1024, 5.0)
+    _job(sweep, 3, ["algo.noise=ou", "trainer.select_best=False"], 3, None, 0.6, 1024, 5.0)
+    settings = {s.name: sorted(s.seeds) for s in load_settings(sweep)}
+    assert settings == {"trainer.select_best=true": [0, 1],
+                        "algo.noise=ou trainer.select_best=false": [2, 3]}

@@ -18,11 +18,14 @@ Rows are ordered best first: most seeds reaching the target, then fewest frames 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import HydraException
 from omegaconf import OmegaConf
 
 from shiprl.analysis.report import job_dirs, load_summary, publish
@@ -55,11 +58,38 @@ class Setting:
         return (-len(self.reached_frames) / len(self.seeds), frames, self.name)
 
 
+_PARSER = OverridesParser.create()
+
+
+def canonical_override(override: str) -> str:
+    """One spelling per override, so that the jobs of one setting group together whatever
+    their command lines wrote: the key as given, the value as Hydra parses it, then written
+    back one way (``x=True`` and ``x=true`` are ``x=true``; ``lr=5e-4`` and ``lr=0.0005`` are
+    ``lr=0.0005``; ``name='a'`` is ``name=a``). What Hydra cannot parse is kept as written."""
+    try:
+        parsed = _PARSER.parse_override(override)
+        value = parsed.value()
+    except HydraException:
+        return override
+    if isinstance(value, str):
+        text = value
+    elif isinstance(value, float):
+        text = repr(value)
+    else:  # bool, int, None, lists and dicts: JSON's spelling (true, null, [1,2])
+        try:
+            text = json.dumps(value, sort_keys=True, separators=(",", ":"))
+        except TypeError:  # a sweep or interval value: no single spelling
+            return override
+    return f"{parsed.get_key_element()}={text}"
+
+
 def overrides_of(job: Path) -> set[str]:
-    """A job's overrides from ``.hydra/overrides.yaml``, less the ignored ones."""
+    """A job's overrides from ``.hydra/overrides.yaml``, less the ignored ones, each in its
+    :func:`canonical_override` spelling."""
     path = job / ".hydra" / "overrides.yaml"
     overrides = list(OmegaConf.load(path)) if path.is_file() else []
-    return {str(o) for o in overrides if not str(o).startswith(IGNORED_PREFIXES)}
+    return {canonical_override(str(o)) for o in overrides
+            if not str(o).startswith(IGNORED_PREFIXES)}
 
 
 def setting_of(job: Path, common: set[str] = frozenset()) -> str:
