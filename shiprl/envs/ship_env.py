@@ -54,6 +54,7 @@ from shiprl.envs.task import (
 INITS = ("fixed", "random")
 FIXED_START = (50.0, 50.0, math.pi / 2, 0.0)
 MAX_BATCH = 1 << 24
+STEP_FLAGS = ("success", "out_of_bounds", "done", "terminated", "truncated")  # bool, per ship
 
 
 def sample_starts(
@@ -366,19 +367,21 @@ class ShipSteeringEnv(EnvBase):
             fresh["course"] = sample_courses(k, p, self._generator, dev, dt)
             fresh["gates_passed"] = torch.zeros(k, 1, dtype=torch.int64, device=dev)
         fresh["state"] = starts
-        false = torch.zeros(k, 1, dtype=torch.bool, device=dev)
-        out = TensorDict(
-            step_count=torch.zeros(k, 1, dtype=torch.int64, device=dev),
-            success=false,
-            out_of_bounds=false.clone(),
-            done=false.clone(),
-            terminated=false.clone(),
-            truncated=false.clone(),
-            batch_size=torch.Size([k]),
-            device=dev,
-        )
-        out = self._observed(out, fresh, ground=None)
-        return out if rows is None else self._placed(out, rows, tensordict)
+        out = self._observed(TensorDict(batch_size=torch.Size([k]), device=dev), fresh,
+                             ground=None)
+        if rows is not None:
+            out = self._placed(out, rows, tensordict)
+        # a fresh episode: no step taken, no flag set (the same for every ship)
+        for key in ("step_count", *STEP_FLAGS):
+            dtype = torch.int64 if key == "step_count" else torch.bool
+            old = tensordict.get(key, None) if rows is not None else None
+            if old is None:
+                out.set(key, torch.zeros(n, 1, dtype=dtype, device=dev))
+            else:
+                value = old.clone()
+                value[rows] = 0
+                out.set(key, value)
+        return out
 
     def _placed(self, fresh: TensorDictBase, rows: torch.Tensor,
                 tensordict: TensorDictBase) -> TensorDictBase:
