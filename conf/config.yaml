@@ -106,6 +106,11 @@ trainer:
     target_success: 0.97     # stop once validation success reaches this (init=fixed: 1.0, the start passes)
     patience: null           # stop after this many validations without a better policy
 
+demonstrations:              # episodes of a search controller in the replay buffer before training (shiprl/training/demonstrations.py)
+  episodes: 0                # starts demonstrated (0: none); the controller's passing episodes are stored, whole
+  starts: edge               # edge: near a wall, heading out (env.edge_starts.width deep) | random: uniform, as the paper's
+  seed: 99                   # seed of the demonstration starts (not eval.validation_seed or eval.test_seed)
+
 hydra:
   help:
     app_name: shiprl

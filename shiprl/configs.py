@@ -207,6 +207,15 @@ class TrainerConfig:
 
 
 @dataclass
+class DemonstrationsConfig:
+    """Search-controller episodes in the replay buffer (:mod:`shiprl.training.demonstrations`)."""
+
+    episodes: int = 0
+    starts: str = "edge"
+    seed: int = 99
+
+
+@dataclass
 class CompileConfig:
     """Mirror of :class:`shiprl.training.compile.CompileOptions`."""
 
@@ -231,6 +240,7 @@ class ShipRLConfig:
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    demonstrations: DemonstrationsConfig = field(default_factory=DemonstrationsConfig)
     compile: CompileConfig = field(default_factory=CompileConfig)
     algo: Any = MISSING
     optimizer: Any = MISSING

@@ -20,6 +20,7 @@ from shiprl.envs.dynamics import CourseParams, CurrentParams
 from shiprl.envs.ship_env import INITS, check_edge_starts
 from shiprl.models import FEATURES
 from shiprl.training.compile import CompileOptions
+from shiprl.training.demonstrations import check_demonstrations
 from shiprl.training.device import resolve_device
 from shiprl.training.residual import PRIORS
 
@@ -132,6 +133,10 @@ def validate_config(cfg: DictConfig) -> None:
     try:  # the environments' own check, naming the config's keys
         check_edge_starts(cfg.env.init, edge.fraction, edge.width, params,
                           ("env.edge_starts.fraction", "env.edge_starts.width"))
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    try:
+        check_demonstrations(cfg, params)
     except ValueError as err:
         raise ConfigError(str(err)) from None
     ships = cfg.env.num_ships * cfg.env.num_envs

@@ -194,6 +194,14 @@ BAD_VALUES = [
     ("compile.mode=fastest", "compile.mode='fastest' is invalid"),
     ("eval.background_batches=0", "eval.background_batches=0 is invalid"),
     ("eval.background=maybe", "eval.background='maybe' is invalid"),
+    ("demonstrations.episodes=-1", "demonstrations.episodes=-1 is invalid"),
+    ("demonstrations.starts=corner", "demonstrations.starts='corner' is invalid"),
+    ("demonstrations.episodes=4 demonstrations.seed=12345",
+     "demonstrations.seed=12345 is invalid: it is eval.test_seed"),
+    ("task=slalom demonstrations.episodes=4", "demonstrations.episodes=4 is invalid with "
+     "env.course.name='slalom'"),
+    ("demonstrations.episodes=4 algo.prior=pursuit", "demonstrations.episodes=4 is invalid "
+     "with algo.prior='pursuit'"),
 ]
 
 

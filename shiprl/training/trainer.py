@@ -36,6 +36,7 @@ from shiprl.envs.task import observation_layout, sample_currents
 from shiprl.evaluation.rollout import rollout, success_by_current, summarize
 from shiprl.provenance import provenance
 from shiprl.training.compile import compile_policy
+from shiprl.training.demonstrations import add_demonstrations
 from shiprl.training.export import VALIDATED_DIR, check_exportable, export_policy
 from shiprl.training.hooks import (
     ActionCheck,
@@ -267,6 +268,11 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
     recorder.register(trainer)  # before the replay buffer hook: it reads the raw batch
     FlatReplayBufferTrainer(replay_buffer, batch_size=cfg.replay_buffer.batch_size,
                             keys=learner.loss.in_keys).register(trainer)
+    demonstrated = add_demonstrations(cfg, params, reward, replay_buffer, learner.loss.in_keys,
+                                      device)
+    if demonstrated:
+        log.info("replay buffer: %d demonstrated transitions (the passing episodes from %d "
+                 "starts)", demonstrated, cfg.demonstrations.episodes)
     TargetUpdater(SoftUpdate(learner.loss, tau=cfg.algo.tau), learner).register(trainer)
     if learner.exploration is not None:
         ExplorationAnnealer(learner.exploration).register(trainer)
