@@ -72,3 +72,18 @@ def test_prepare_fills_the_replay_buffer_with_the_demonstrations_before_training
         ("next", "done"), ("next", "terminated")}
     assert torch.equal(stored["action"], expected["action"])
     assert torch.equal(stored["next", "reward"], expected["next", "reward"])
+
+
+def test_under_a_current_the_starts_carry_their_currents_and_the_episodes_the_ground_velocity():
+    from shiprl.envs.dynamics import CurrentParams
+
+    params = ShipParams(current=CurrentParams(2.0))
+    starts = demonstration_starts(4, "edge", params, 40.0, 5)
+    assert starts.shape == (4, 6) and float(starts[:, 4:].norm(dim=-1).max()) <= 2.0 + 1e-6
+    td = demonstrations(starts, params, RewardParams(kind="track"))
+    first = td["step_count"].squeeze(-1) == 0
+    assert td["observation"].shape[-1] == 6  # x, y, theta, theta_dot, ground_u, ground_v
+    # each stored episode sails under its own start's current, unchanged
+    kept = [i for i in range(4) if bool((td["current"][first] == starts[i, 4:]).all(-1).any())]
+    assert len(kept) == int(td["next", "done"].sum()) >= 1
+    assert bool(td["next", "success"][td["next", "done"].squeeze(-1)].all())
