@@ -87,3 +87,23 @@ def test_under_a_current_the_starts_carry_their_currents_and_the_episodes_the_gr
     kept = [i for i in range(4) if bool((td["current"][first] == starts[i, 4:]).all(-1).any())]
     assert len(kept) == int(td["next", "done"].sum()) >= 1
     assert bool(td["next", "success"][td["next", "done"].squeeze(-1)].all())
+
+
+def test_a_demonstrated_run_resumed_midway_is_the_uninterrupted_run(tmp_path):
+    """The demonstrations are in the checkpointed replay buffer: a run extended by
+    ``shiprl.resume`` goes on as the same run left alone (it rebuilds them, then loads the
+    buffer it had)."""
+    from tests.test_train_cli import shiprl, train, without_wall_time
+
+    demo = ("demonstrations.episodes=3", "env.params.max_steps=3000")
+    whole = train(tmp_path, "whole", *demo, "collector.total_frames=1024")
+    resumed = train(tmp_path, "resumed", *demo)  # TINY's 512 frames
+    result = shiprl(str(resumed), "collector.total_frames=1024", cwd=tmp_path,
+                    module="shiprl.resume")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "demonstrated transitions" in (whole / "__main__.log").read_text()
+    assert (resumed / "episodes.csv").read_text() == (whole / "episodes.csv").read_text()
+    assert without_wall_time(resumed) == without_wall_time(whole)
+    a = torch.jit.load(str(resumed / "policy_last.pt")).state_dict()
+    b = torch.jit.load(str(whole / "policy_last.pt")).state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
