@@ -91,8 +91,8 @@ def test_under_a_current_the_starts_carry_their_currents_and_the_episodes_the_gr
 
 def test_a_demonstrated_run_resumed_midway_is_the_uninterrupted_run(tmp_path):
     """The demonstrations are in the checkpointed replay buffer: a run extended by
-    ``shiprl.resume`` goes on as the same run left alone (it rebuilds them, then loads the
-    buffer it had)."""
+    ``shiprl.resume`` goes on as the same run left alone (it loads the buffer it had and
+    does not demonstrate again)."""
     from tests.test_train_cli import shiprl, train, without_wall_time
 
     demo = ("demonstrations.episodes=3", "env.params.max_steps=3000")
@@ -102,6 +102,7 @@ def test_a_demonstrated_run_resumed_midway_is_the_uninterrupted_run(tmp_path):
                     module="shiprl.resume")
     assert result.returncode == 0, result.stderr[-3000:]
     assert "demonstrated transitions" in (whole / "__main__.log").read_text()
+    assert "demonstrated transitions" not in result.stderr  # the buffer came from the checkpoint
     assert (resumed / "episodes.csv").read_text() == (whole / "episodes.csv").read_text()
     assert without_wall_time(resumed) == without_wall_time(whole)
     a = torch.jit.load(str(resumed / "policy_last.pt")).state_dict()

@@ -225,8 +225,10 @@ class TrainingGraph:
     reward: RewardParams
 
 
-def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
-    """Build the whole graph (no training yet). ``cfg`` must have passed validation."""
+def build(cfg: DictConfig, run_dir: Path, demonstrate: bool = True) -> TrainingGraph:
+    """Build the whole graph (no training yet). ``cfg`` must have passed validation.
+    ``demonstrate``: put the configured demonstrations in the replay buffer (a resumed run
+    does not: its checkpoint's buffer, demonstrations included, replaces the buffer)."""
     run_dir = Path(run_dir)
     logger = make_logger(cfg, run_dir)  # first: a missing logger package fails early
     torch.set_num_threads(cfg.threads)
@@ -268,8 +270,8 @@ def build(cfg: DictConfig, run_dir: Path) -> TrainingGraph:
     recorder.register(trainer)  # before the replay buffer hook: it reads the raw batch
     FlatReplayBufferTrainer(replay_buffer, batch_size=cfg.replay_buffer.batch_size,
                             keys=learner.loss.in_keys).register(trainer)
-    demonstrated = add_demonstrations(cfg, params, reward, replay_buffer, learner.loss.in_keys,
-                                      device)
+    demonstrated = demonstrate and add_demonstrations(cfg, params, reward, replay_buffer,
+                                                      learner.loss.in_keys, device)
     if demonstrated:
         log.info("replay buffer: %d demonstrated transitions (the passing episodes from %d "
                  "starts)", demonstrated, cfg.demonstrations.episodes)
@@ -355,7 +357,7 @@ def prepare(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> Train
     validate_config(cfg)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    graph = build(cfg, run_dir)
+    graph = build(cfg, run_dir, demonstrate=not resume)
     check_exportable(graph.greedy, graph.params.max_rate, observation_layout(graph.params))
     if resume:
         checkpoint, damaged = resumable_checkpoint(cfg, run_dir)
