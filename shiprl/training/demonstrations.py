@@ -24,7 +24,7 @@ from torchrl.envs.utils import step_mdp
 
 from shiprl.envs.dynamics import ShipParams
 from shiprl.envs.rewards import RewardParams
-from shiprl.envs.ship_env import ShipSteeringEnv, sample_edge_starts, sample_starts
+from shiprl.envs.ship_env import ShipSteeringEnv, sample_edge_starts
 from shiprl.envs.task import sample_currents
 from shiprl.evaluation.baselines import PursuitController
 
@@ -65,11 +65,12 @@ def demonstration_starts(num: int, kind: str, params: ShipParams, edge_width: fl
                          seed: int) -> torch.Tensor:
     """``num`` start states ``[num, 4]`` (``[num, 6]`` with their currents under a current),
     near a wall heading out (``edge``) or uniform (``random``), from a generator of ``seed``."""
+    if kind == "random":  # the evaluation's own random starts, of this seed
+        from shiprl.evaluation.evaluate import make_starts  # evaluation imports validation
+
+        return make_starts("random", num, seed, params)
     generator = torch.Generator().manual_seed(int(seed))
-    if kind == "edge":
-        starts = sample_edge_starts(num, params, edge_width, generator)
-    else:
-        starts = sample_starts(num, "random", params, generator)
+    starts = sample_edge_starts(num, params, edge_width, generator)
     if params.has_current:
         starts = torch.cat([starts, sample_currents(num, params, generator)], -1)
     return starts
