@@ -607,3 +607,44 @@ def test_naf_and_ddpg_on_the_gate_from_random_starts_and_only_they_take_the_prog
     assert reward("task=slalom") == "progress"
     assert reward("task=random_course") == "progress"  # conf/task/random_course.yaml
     assert reward("env.reward.kind=paper") == "paper"
+
+
+def test_maybe_reset_matches_torchrl_s_own_and_leaves_the_old_tensors_alone():
+    """The environment's ``maybe_reset`` (the finished rows written into copies) gives what
+    TorchRL's ``EnvBase.maybe_reset`` (``reset`` with its ``where`` merge) gives: every
+    entry, the zero padding of a key the reset does not write, the generator's next draws;
+    and the input's tensors, which a collector keeps as the step's ``"next"``, unchanged."""
+    from torchrl.envs import EnvBase
+
+    params = ShipParams(current=CurrentParams(2.0), course=CourseParams("random", num_gates=3))
+    ours = ShipSteeringEnv(8, init="random", params=params, seed=11)
+    theirs = ShipSteeringEnv(8, init="random", params=params, seed=11)
+    td = ours.reset()
+    assert torch.equal(td["observation"], theirs.reset()["observation"])
+    for _ in range(3):
+        td["action"] = torch.full((8, 1), 0.05)
+        td = ours.step(td)["next"]
+    done = torch.zeros(8, 1, dtype=torch.bool)
+    done[[2, 5, 6]] = True
+    td["done"], td["truncated"] = done.clone(), done.clone()
+    td["extra"] = torch.arange(8.0).reshape(8, 1)  # a key no reset writes
+    reference = EnvBase.maybe_reset(theirs, td.clone())
+    tensors = {key: td.get(key) for key in td.keys(True, True)}  # the input's own tensors
+    values = {key: value.clone() for key, value in tensors.items()}
+    mine = ours.maybe_reset(td)
+    assert set(mine.keys(True, True)) == set(reference.keys(True, True))
+    for key in reference.keys(True, True):
+        assert torch.equal(mine[key], reference[key]), key
+    assert mine["extra"].squeeze(-1).tolist() == [0, 1, 0, 3, 4, 0, 0, 7]
+    assert mine["step_count"].squeeze(-1).tolist() == [3, 3, 0, 3, 3, 0, 0, 3]
+    assert not bool(mine["done"].any())
+    new = torch.tensor([2, 5, 6])
+    for key in ("observation", "current", "course"):  # the finished ships start anew
+        assert not torch.equal(mine[key][new], values[key][new]), key
+    for key, tensor in tensors.items():  # nothing written into the input's tensors
+        assert torch.equal(tensor, values[key]), key
+    # both generators advanced by the same three draws
+    assert torch.equal(ours.reset()["observation"], theirs.reset()["observation"])
+    running = mine.clone()
+    assert ours.maybe_reset(running) is running  # nobody done: the input as it is
+    assert torch.equal(running["observation"], mine["observation"])

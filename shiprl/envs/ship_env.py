@@ -340,61 +340,85 @@ class ShipSteeringEnv(EnvBase):
         collector's resets of a few finished ships among many cost what those few cost. The
         other ships' entries are those of ``tensordict`` where it has them and zeros where it
         does not (``EnvBase.reset`` keeps the running ships' own values either way)."""
-        n, p, dev, dt = self.batch_size[0], self.params, self.device, self.dtype
+        n = self.batch_size[0]
         mask = tensordict.get("_reset", None) if tensordict is not None else None
         rows = mask.reshape(n).nonzero().squeeze(-1) if mask is not None else None
         if rows is not None and rows.numel() == n:
             rows = None
-        k = n if rows is None else rows.numel()  # the ships that start anew
         given = tensordict.get("start_state", None) if tensordict is not None else None
+        if given is not None:
+            given = self._validated_starts(given)
+            if rows is not None:
+                given = given[rows]
+        fresh = self._fresh_episodes(n if rows is None else rows.numel(), given)
+        if rows is None:
+            return fresh
+        return self._placed(fresh, rows, tensordict)
+
+    def _fresh_episodes(self, k: int, given: torch.Tensor | None = None) -> TensorDictBase:
+        """``k`` new episodes (batch ``[k]``): every entry a reset writes, from the given
+        starts ``[k, 4 | 6]`` or drawn as the generator's next ``k`` starts, then currents,
+        then courses (same seed: same starts, currents and courses)."""
+        p, dev, dt = self.params, self.device, self.dtype
         current = None
         if given is not None:
-            starts = self._validated_starts(given)
-            if rows is not None:
-                starts = starts[rows]
+            starts = given
             if starts.shape[-1] == 6:
                 starts, current = starts[:, :4], starts[:, 4:]
         else:
             starts = draw_starts(k, self.init, p, self._generator, dev, dt,
                                  self.edge_fraction, self.edge_width)
-        # drawn after the starts, in this order, from the same generator (same seed: same
-        # starts, currents and courses)
-        fresh = {}
+        parts = {}
         if p.has_current:
             drawn = sample_currents(k, p, self._generator, dev, dt)
-            fresh["current"] = drawn if current is None else current
+            parts["current"] = drawn if current is None else current
         if p.has_course:
-            fresh["course"] = sample_courses(k, p, self._generator, dev, dt)
-            fresh["gates_passed"] = torch.zeros(k, 1, dtype=torch.int64, device=dev)
-        fresh["state"] = starts
-        out = self._observed(TensorDict(batch_size=torch.Size([k]), device=dev), fresh,
+            parts["course"] = sample_courses(k, p, self._generator, dev, dt)
+            parts["gates_passed"] = torch.zeros(k, 1, dtype=torch.int64, device=dev)
+        parts["state"] = starts
+        out = self._observed(TensorDict(batch_size=torch.Size([k]), device=dev), parts,
                              ground=None)
-        if rows is not None:
-            out = self._placed(out, rows, tensordict)
-        # a fresh episode: no step taken, no flag set (the same for every ship)
-        for key in ("step_count", *STEP_FLAGS):
-            dtype = torch.int64 if key == "step_count" else torch.bool
-            old = tensordict.get(key, None) if rows is not None else None
-            if old is None:
-                out.set(key, torch.zeros(n, 1, dtype=dtype, device=dev))
-            else:
-                value = old.clone()
-                value[rows] = 0
-                out.set(key, value)
+        # a fresh episode: no step taken, no flag set
+        out.set("step_count", torch.zeros(k, 1, dtype=torch.int64, device=dev))
+        for key in STEP_FLAGS:
+            out.set(key, torch.zeros(k, 1, dtype=torch.bool, device=dev))
         return out
 
-    def _placed(self, fresh: TensorDictBase, rows: torch.Tensor,
-                tensordict: TensorDictBase) -> TensorDictBase:
-        """The whole batch with ``fresh`` (the new episodes) at ``rows``; the other rows are
-        ``tensordict``'s values of each key, or zeros for a key it does not have."""
+    def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """``EnvBase.maybe_reset`` with the same result: the ships marked ``"done"`` start new
+        episodes (the generator's next draws, one per ship), every other entry is kept.
+
+        TorchRL's own path goes through ``reset``, whose partial-reset merge rewrites every
+        entry of every ship with ``where`` after ``_reset`` has placed the new rows among
+        zeros; with a few finished ships among thousands that merge cost as much as a
+        third of the step. Here the new episodes are written at their rows into copies of
+        the entries (copies: the collector keeps the old tensors as the step's ``"next"``),
+        and a key the input lacks is zero on the running ships, as TorchRL pads it."""
+        done = tensordict.get("done", None)
+        if done is None:
+            return super().maybe_reset(tensordict)
+        rows = done.reshape(-1).nonzero().squeeze(-1)
+        if rows.numel() == 0:
+            return tensordict
+        fresh = self._fresh_episodes(rows.numel())
+        keys = list(tensordict.keys(True, True))
+        keys += [key for key in fresh.keys(True, True) if key not in set(keys)]
+        return tensordict.update(self._placed(fresh, rows, tensordict, keys))
+
+    def _placed(self, fresh: TensorDictBase, rows: torch.Tensor, tensordict: TensorDictBase,
+                keys: list | None = None) -> TensorDictBase:
+        """The whole batch of each of ``keys`` (``fresh``'s by default) with ``fresh`` (the
+        new episodes) at ``rows``: the other rows are ``tensordict``'s values, or zeros for a
+        key it does not have; a key ``fresh`` lacks is zero at ``rows``. Copies, never the
+        input's tensors written in place."""
         n = self.batch_size[0]
-        entries = {}
-        for key, value in fresh.items():
-            old = tensordict.get(key, None)
-            full = old.clone() if old is not None else value.new_zeros((n, *value.shape[1:]))
-            full[rows] = value
-            entries[key] = full
-        return TensorDict(entries, batch_size=self.batch_size, device=self.device)
+        out = TensorDict(batch_size=self.batch_size, device=self.device)
+        for key in fresh.keys(True, True) if keys is None else keys:
+            old, new = tensordict.get(key, None), fresh.get(key, None)
+            full = old.clone() if old is not None else new.new_zeros((n, *new.shape[1:]))
+            full[rows] = new if new is not None else 0
+            out.set(key, full)
+        return out
 
     def _observed(self, out: TensorDictBase, parts: dict, ground) -> TensorDictBase:
         """Write the observation (and the task's hidden keys) of ``parts`` into ``out``."""
