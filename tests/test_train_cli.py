@@ -198,6 +198,8 @@ BAD_VALUES = [
     ("demonstrations.starts=corner", "demonstrations.starts='corner' is invalid"),
     ("demonstrations.episodes=4 demonstrations.seed=12345",
      "demonstrations.seed=12345 is invalid: it is eval.test_seed"),
+    ("demonstrations.episodes=4 demonstrations.seed=2024",
+     "demonstrations.seed=2024 is invalid: it is eval.validation_seed"),
     ("task=slalom demonstrations.episodes=4", "demonstrations.episodes=4 is invalid with "
      "env.course.name='slalom'"),
     ("demonstrations.episodes=4 algo.prior=pursuit", "demonstrations.episodes=4 is invalid "
