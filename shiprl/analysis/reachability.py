@@ -25,14 +25,13 @@ table says where each one loses starts the family saves.
 from __future__ import annotations
 
 import argparse
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from shiprl.analysis.report import DEFAULT_NUM_STARTS, DEFAULT_START_SEED
+from shiprl.analysis.report import DEFAULT_NUM_STARTS, DEFAULT_START_SEED, print_markdown
 from shiprl.envs.dynamics import CurrentParams, ShipParams, transition
 from shiprl.envs.task import observe, start_ground_velocity
 from shiprl.evaluation.baselines import PursuitController
@@ -237,15 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", type=Path, default=None,
                         help="also write the table to this Markdown file")
     args = parser.parse_args(argv)
-    try:
-        text = build_table(args.num_starts, args.start_seed, tuple(args.policies),
-                           args.max_turn_steps, args.turn_step, args.current_max_speed)
-    except (ValueError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    print(text, end="")
-    if args.output is not None:
-        args.output.write_text(text)
-        print(f"written to {args.output}")
-    return 0
+    return print_markdown(
+        lambda: build_table(args.num_starts, args.start_seed, tuple(args.policies),
+                            args.max_turn_steps, args.turn_step, args.current_max_speed),
+        args.output)
 

@@ -122,6 +122,22 @@ def mean_ci95(values) -> tuple[float, float, float]:
 
 
 # ----------------------------------------------------------------------------- reading
+def print_markdown(build, output: Path | None) -> int:
+    """A table command's ending: print the Markdown ``build()`` returns, and write it to
+    ``output`` too when given; the exit status (2, with the error's one line on stderr, when
+    ``build`` refuses its inputs with a ValueError or a missing file)."""
+    try:
+        text = build()
+    except (ValueError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(text, end="")
+    if output is not None:
+        output.write_text(text)
+        print(f"written to {output}")
+    return 0
+
+
 def job_dirs(folder: str | Path) -> list[Path]:
     """The numbered job folders of a multirun folder, in numeric order, then those of every
     multirun folder inside it (a results folder may gather several sweeps, e.g. one extended

@@ -35,7 +35,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from shiprl.analysis.report import mean_ci95
+from shiprl.analysis.report import mean_ci95, print_markdown
 from shiprl.analysis.tuning import finished_jobs
 from shiprl.evaluation.baselines import make_baseline
 from shiprl.evaluation.evaluate import (
@@ -237,16 +237,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", type=Path, default=None,
                         help="also write the tables to this Markdown file")
     args = parser.parse_args(argv)
-    try:
-        text = build_table(run_folders(args.folders), args.validation_starts,
-                           args.num_starts, args.start_seed,
-                           log=lambda line: print(line, file=sys.stderr))
-    except (ValueError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    print(text, end="")
-    if args.output is not None:
-        args.output.write_text(text)
-        print(f"written to {args.output}")
-    return 0
+    return print_markdown(
+        lambda: build_table(run_folders(args.folders), args.validation_starts,
+                            args.num_starts, args.start_seed,
+                            log=lambda line: print(line, file=sys.stderr)),
+        args.output)
 
