@@ -126,10 +126,12 @@ def test_the_slurm_config_asks_one_cpu_task_per_job_and_a_limit_from_the_trainin
 
     monkeypatch.setattr(submitit.AutoExecutor, "map_array", map_array)
     with slurm_launcher(tmp_path, "hydra.launcher.partition=cpu") as launcher:
-        # 163840 frames x 0.25 updates at 25/s = 27.3 min, + 10 min; fixed: 102400 frames
-        assert launcher.job_minutes(["algo=naf"]) == 38
+        # NAF on the gate from random starts: 143360 frames x 0.25 updates at 25/s = 23.9 min,
+        # + 10 min; DDPG: 163840 frames, 27.3 + 10; fixed: 102400 frames
+        assert launcher.job_minutes(["algo=naf"]) == 34
+        assert launcher.job_minutes(["algo=ddpg"]) == 38
         assert launcher.job_minutes(["init=fixed"]) == 28
-        assert launcher.job_minutes(["trainer.updates_per_frame=1"]) == 120
+        assert launcher.job_minutes(["trainer.updates_per_frame=1"]) == 106  # 143360 / 25 s + 10 min
         jobs = [["algo=ddpg", "init=fixed"], ["algo=naf", "collector.total_frames=409600"]]
         assert launcher.launch(jobs, initial_job_idx=0) == ["done", "done"]
     (executor,) = executors

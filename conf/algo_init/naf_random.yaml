@@ -8,4 +8,4 @@
 # random starts (no NAF run under task=current reached 97% anyway; slalom already trains all).
 trainer:
   early_stop:
-    target_success: null     # train all collector.total_frames (163840), keep the best validated policy
+    target_success: null     # train all collector.total_frames (163840; 143360 on the gate: conf/algo_task_init/naf_gate_random.yaml), keep the best validated policy

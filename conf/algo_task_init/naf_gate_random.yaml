@@ -10,3 +10,11 @@
 env:
   reward:
     kind: progress           # distance gained to the gate's nearest point, in full-speed steps (conf/config.yaml, env.reward)
+# The budget: over the same five seeds (this release's defaults, 163840 frames) the best
+# validated policy was found at 51,200-153,600 frames, and none validated better after
+# 143,360: stopped there, every seed keeps a policy of the same validation success (four the
+# same policy; seed 4 its 143,360-frame one, 0.972 as its 153,600-frame one), read off their
+# evaluations.csv (a seeded run is the same run until it stops). 20,480 fewer frames, about
+# 8% of a `make train` (README, "Choosing the defaults", "The training budget").
+collector:
+  total_frames: 143360       # most frames to train (140 batches; config.yaml's 163840 elsewhere)
