@@ -236,3 +236,57 @@ def test_a_joblib_sweep_validates_in_the_background(tmp_path):
     for job in ("0", "1"):
         frames = [int(r["frames"]) for r in read_rows(sweep / job / "evaluations.csv")]
         assert frames == [256, 512], job
+
+
+class StubWorker:
+    """A RolloutWorker's protocol, one request in flight at a time, recording the requests."""
+
+    def __init__(self):
+        self.requests, self.busy, self._reply = [], False, None
+
+    def submit(self, state, starts, seed):
+        assert not self.busy, "a request sent while another is in flight"
+        self.requests.append("rollout")
+        self.busy, self._reply = True, "rollout result"
+
+    def submit_call(self, function, *args):
+        assert not self.busy, "a request sent while another is in flight"
+        self.requests.append("call")
+        self.busy, self._reply = True, function(*args)
+
+    def result(self):
+        assert self.busy
+        self.busy = False
+        return self._reply
+
+
+def test_idle_work_runs_between_validations_and_never_in_their_place():
+    """``when_idle``'s call starts only once a validation is recorded and none is in flight,
+    a validation due while it runs waits for its result first, and ``finish_idle`` returns it
+    (once computed, again without a request)."""
+    from types import SimpleNamespace
+
+    from shiprl.training.hooks import GreedyEvaluator
+
+    evaluator = GreedyEvaluator.__new__(GreedyEvaluator)
+    evaluator.__dict__.update(
+        worker=StubWorker(), pending=None, rows=0, _idle_call=None, _idle_running=False,
+        idle_result=None, policy=torch.nn.Linear(2, 1), recorder=SimpleNamespace(episodes=3),
+        lag_frames=0, starts=torch.zeros(2, 4), seed=0, last_frames=0)
+    evaluator.when_idle(lambda a, b: a + b, 2, 3)
+    evaluator._start_idle()
+    assert evaluator.worker.requests == []  # no validation recorded yet
+    evaluator._submit(512)
+    evaluator._start_idle()
+    assert evaluator.worker.requests == ["rollout"]  # a validation in flight
+    evaluator.worker.result()
+    evaluator.pending, evaluator.rows = None, 1  # recorded
+    evaluator._start_idle()
+    assert evaluator.worker.requests == ["rollout", "call"] and evaluator.worker.busy
+    evaluator._submit(1024)  # the next validation takes the call's result first
+    assert evaluator.worker.requests == ["rollout", "call", "rollout"]
+    assert evaluator.idle_result == 5 and evaluator.finish_idle() == 5
+    evaluator.worker.result()
+    evaluator.pending = None
+    evaluator._start_idle()  # once only
+    assert evaluator.worker.requests == ["rollout", "call", "rollout"]

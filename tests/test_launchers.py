@@ -131,7 +131,7 @@ def test_the_slurm_config_asks_one_cpu_task_per_job_and_a_limit_from_the_trainin
         assert launcher.job_minutes(["algo=naf"]) == 34
         assert launcher.job_minutes(["algo=ddpg"]) == 38
         assert launcher.job_minutes(["init=fixed"]) == 28
-        assert launcher.job_minutes(["trainer.updates_per_frame=1"]) == 106  # 143360 / 25 s + 10 min
+        assert launcher.job_minutes(["trainer.updates_per_frame=1"]) == 106  # 143360/25 s + 10
         jobs = [["algo=ddpg", "init=fixed"], ["algo=naf", "collector.total_frames=409600"]]
         assert launcher.launch(jobs, initial_job_idx=0) == ["done", "done"]
     (executor,) = executors

@@ -250,3 +250,33 @@ def test_bad_folder_and_files_give_clear_errors(tmp_path, capsys):
              offsets=np.array([0, 3], np.int64))
     with pytest.raises(ValueError, match=r"train_trajectories\.npz: offsets must rise"):
         plots.read_trajectories(run / "train_trajectories.npz")
+
+
+class ConstantTurn(torch.nn.Module):
+    """A policy that is not the pursuit: its success map differs from the baseline's."""
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        return torch.full_like(observation[..., :1], 0.05)
+
+
+def test_figures_from_precomputed_baselines_are_the_figures(tmp_path):
+    """``figure_baselines`` (what a training run computes in its background process while it
+    trains) gives the same four PNG files as drawing from nothing; the baselines are used,
+    not recomputed (another level moves the learning curve), and baselines of another grid
+    are ignored."""
+    run = make_fake_run(tmp_path / "run", init="random", policy=ConstantTurn())
+    names = ["learning_curve", "train_trajectories", "greedy_trajectories", "success_map"]
+
+    def drawn(**kwargs) -> dict:
+        plots.write_run_figures(run, grid=5, random_episodes=20, **kwargs)
+        return {n: (run / f"{n}.png").read_bytes() for n in names}
+
+    direct = drawn()
+    baselines = plots.figure_baselines(run, grid=5, random_episodes=20)
+    assert set(baselines) == {"grid", "random_episodes", "level", "baseline_grid"}
+    assert drawn(baselines=baselines) == direct
+    other = drawn(baselines=dict(baselines, level=(baselines["level"][0] + 500.0, 0.5)))
+    assert other["learning_curve"] != direct["learning_curve"]
+    assert other["success_map"] == direct["success_map"]
+    wrong_grid = plots.figure_baselines(run, grid=4, random_episodes=20)
+    assert drawn(baselines=wrong_grid) == direct

@@ -188,12 +188,16 @@ def random_level(
 
 
 # ----------------------------------------------------------------------------- run figures
-def plot_learning_curve(run_dir, out=None, random_episodes: int = 200) -> Path:
-    """Return and success/out-of-bounds rate per training episode, smoothed."""
+def plot_learning_curve(run_dir, out=None, random_episodes: int = 200,
+                        level: tuple[float, float] | None = None) -> Path:
+    """Return and success/out-of-bounds rate per training episode, smoothed; ``level``: the
+    random controller's (:func:`random_level` of the run's task), computed when not given."""
     run_dir = Path(run_dir)
     ep = read_episodes(run_dir / "episodes.csv")
     info, cfg = run_info(run_dir), load_run_config(run_dir)
-    level = random_level(ship_params(cfg), reward_params(cfg), str(info["init"]), random_episodes)
+    if level is None:
+        level = random_level(ship_params(cfg), reward_params(cfg), str(info["init"]),
+                             random_episodes)
     fig = _figure("learning_curve")
     ax_ret, ax_ok = fig.subplots(2, 1, sharex=True)
     x = ep["episode"]
@@ -330,19 +334,23 @@ def success_grid(controller, params: ShipParams, grid: int = MAP_GRID,
     return result.outcome.reshape(shape), result.steps.reshape(shape)
 
 
-def plot_success_map(run_dir, out=None, grid: int = MAP_GRID) -> Path | None:
+def plot_success_map(run_dir, out=None, grid: int = MAP_GRID,
+                     baseline_grid: tuple | None = None) -> Path | None:
     """Outcome and steps to the gate (the course's end) over a grid of starts, learned policy
     vs pursuit (course-over-ground pursuit under a current). None for random courses: each
-    episode has other gates, so a start has no outcome of its own."""
+    episode has other gates, so a start has no outcome of its own. ``baseline_grid``: the
+    pursuit's :func:`success_grid` on the same grid, computed when not given."""
     run_dir = Path(run_dir)
     params, info = ship_params(load_run_config(run_dir)), run_info(run_dir)
     if params.course.name == "random":
         return None
     horizon = min(params.max_steps, MAP_MAX_STEPS) * params.num_gates
     baseline = "course-over-ground pursuit" if params.has_current else "pursuit baseline"
+    if baseline_grid is None:
+        baseline_grid = success_grid(PursuitController(params, over_ground=True), params, grid)
     maps = {
         "learned policy": success_grid(load_policy(run_dir / "policy.pt", params), params, grid),
-        baseline: success_grid(PursuitController(params, over_ground=True), params, grid),
+        baseline: baseline_grid,
     }
     cases = map_cases(params)
     passed_steps = [s[o == PASSED] for o, s in maps.values()]
@@ -391,23 +399,49 @@ def image_rgba(outcome: np.ndarray, steps: np.ndarray, norm: Normalize) -> np.nd
     return rgba
 
 
+def figure_baselines(run_dir, grid: int = MAP_GRID, random_episodes: int = 200) -> dict:
+    """What a run's figures draw that its policy does not decide: the random controller's
+    level of the learning curve and the pursuit's success grid of the success map (none for
+    random courses), for :func:`write_run_figures`'s ``baselines``. A training run computes
+    them in its background process while it trains (``GreedyEvaluator.when_idle``), so
+    that the figures at its end roll the policy alone. Needs only the run's config."""
+    run_dir = Path(run_dir)
+    cfg, info = load_run_config(run_dir), run_info(run_dir)
+    params = ship_params(cfg)
+    baselines = {"grid": grid, "random_episodes": random_episodes,
+                 "level": random_level(params, reward_params(cfg), str(info["init"]),
+                                       random_episodes)}
+    if params.course.name != "random":
+        baselines["baseline_grid"] = success_grid(PursuitController(params, over_ground=True),
+                                                  params, grid)
+    return baselines
+
+
 def write_run_figures(run_dir, grid: int = MAP_GRID, random_episodes: int = 200,
-                      worker=None) -> list[Path]:
+                      worker=None, baselines: dict | None = None) -> list[Path]:
     """Write all four figures of a run folder into it; their paths.
 
     Needs ``episodes.csv``, ``train_trajectories.npz``, ``policy.pt`` (and reads
     ``.hydra/config.yaml`` for the task); a missing or malformed file raises an error naming it.
     With a ``worker`` (:class:`shiprl.training.background.RolloutWorker`, idle) the success
     map, the slowest figure, is drawn there while this process draws the other three.
+    ``baselines`` (:func:`figure_baselines` of this folder, for the same ``grid`` and
+    ``random_episodes``) spares the rollouts that do not depend on the policy.
     """
     run_dir = Path(run_dir)
+    if baselines is not None and (baselines.get("grid"), baselines.get("random_episodes")) \
+            != (grid, random_episodes):
+        baselines = None  # computed for other figures
+    baselines = baselines or {}
+    level, baseline_grid = baselines.get("level"), baselines.get("baseline_grid")
     if worker is not None:
-        worker.submit_call(plot_success_map, run_dir, grid=grid)
+        worker.submit_call(plot_success_map, run_dir, grid=grid, baseline_grid=baseline_grid)
     figures = [
-        plot_learning_curve(run_dir, random_episodes=random_episodes),
+        plot_learning_curve(run_dir, random_episodes=random_episodes, level=level),
         plot_train_trajectories(run_dir),
         plot_greedy_trajectories(run_dir),
-        worker.result() if worker is not None else plot_success_map(run_dir, grid=grid),
+        worker.result() if worker is not None
+        else plot_success_map(run_dir, grid=grid, baseline_grid=baseline_grid),
     ]
     return [f for f in figures if f is not None]
 

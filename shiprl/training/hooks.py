@@ -195,6 +195,10 @@ class GreedyEvaluator(TrainerHookBase):
         self.worker = None  # set by start_worker (eval.background)
         # the validation whose rollout runs in the worker: frames, episodes, due, weights
         self.pending: dict | None = None
+        # work for the worker between validations (when_idle) and its result
+        self._idle_call: tuple | None = None
+        self._idle_running = False
+        self.idle_result = None
         self.seed = seed  # what the validation episodes draw (random courses)
         self.device = device  # where the validation ships sail (the policy's device)
         self.every_frames = every_frames
@@ -227,6 +231,7 @@ class GreedyEvaluator(TrainerHookBase):
                 self.evaluate(frames)
         if self.stop_reason is not None:
             self.trainer.request_stop(self.stop_reason)
+        self._start_idle()
 
     # ------------------------------------------------------------ background validation
     def start_worker(self, threads: int) -> None:
@@ -240,12 +245,39 @@ class GreedyEvaluator(TrainerHookBase):
         if self.pending is not None and not self.worker.busy:
             self.worker.submit(self.pending["state"], self.starts, self.seed)
 
+    def when_idle(self, function, *args) -> None:
+        """Have the worker run ``function(*args)`` (a module-level function) once, when it
+        first has nothing to do after a validation was recorded: between two validations it
+        waits for seconds. Its result is :meth:`finish_idle`'s. Without a worker, nothing
+        runs."""
+        self._idle_call = (function, args)
+
+    def _start_idle(self) -> None:
+        # only while no validation is in flight, so that a result taken for a validation is
+        # always its rollout's; after the first row, so that it never delays the first one
+        if (self._idle_call is None or self.worker is None or self.worker.busy
+                or self.pending is not None or self.rows == 0):
+            return
+        function, args = self._idle_call
+        self._idle_call = None
+        self.worker.submit_call(function, *args)
+        self._idle_running = True
+
+    def finish_idle(self):
+        """The result of the :meth:`when_idle` call, waiting for it if it runs (None if it
+        never started)."""
+        if self._idle_running:
+            self._idle_running = False
+            self.idle_result = self.worker.result()
+        return self.idle_result
+
     def close_worker(self) -> None:
         if self.worker is not None:
             self.worker.close()
             self.worker = None
 
     def _submit(self, frames: int) -> None:
+        self.finish_idle()  # the worker's idle work, if any, is done first
         self.last_frames = frames
         state = {k: v.detach().clone() for k, v in self.policy.state_dict().items()}
         self.pending = {"frames": frames, "episodes": self.recorder.episodes,

@@ -375,6 +375,8 @@ def train(cfg: DictConfig, run_dir: str | Path, graph: TrainingGraph) -> dict:
     stopped = graph.evaluator.stop_reason is not None  # an early-stopped run being resumed
     if background_validation(cfg, graph.learner.device):
         graph.evaluator.start_worker(cfg.threads)
+        if cfg.trainer.figures:  # their policy-free part, while the worker waits
+            graph.evaluator.when_idle(figure_baselines, Path(run_dir))
     try:
         if graph.trainer.collected_frames < cfg.collector.total_frames and not stopped:
             with graph.trainer.stop_on_signal():
@@ -418,6 +420,7 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
     graph.recorder.save_trajectories()
     frames = trainer.collected_frames
     evaluator.take_pending()  # a background validation still in flight
+    baselines = evaluator.finish_idle()  # the figures' policy-free part, if computed there
     # the last policy is validated too, unless the validation stopped training (a background
     # one stops it eval.background_batches batches after the frames it validated)
     if evaluator.stop_reason is None and (evaluator.last_frames != frames
@@ -464,7 +467,7 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
     (run_dir / "summary.json").write_text(json.dumps(_no_nan(summary), indent=2) + "\n")
     OmegaConf.save(cfg, run_dir / "config.yaml")
     if cfg.trainer.figures:
-        write_figures(run_dir, worker)  # the success map drawn by the worker, if there is one
+        write_figures(run_dir, worker, baselines)  # the success map drawn by the worker, if any
     evaluator.close_worker()
     return summary
 
@@ -478,7 +481,15 @@ def _no_nan(value):
     return None if isinstance(value, float) and math.isnan(value) else value
 
 
-def write_figures(run_dir: Path, worker=None) -> None:
+def write_figures(run_dir: Path, worker=None, baselines: dict | None = None) -> None:
     from shiprl.analysis.plots import write_run_figures  # matplotlib is imported only when drawing
 
-    write_run_figures(run_dir, worker=worker)
+    write_run_figures(run_dir, worker=worker, baselines=baselines)
+
+
+def figure_baselines(run_dir: Path) -> dict:
+    """:func:`shiprl.analysis.plots.figure_baselines`, imported where it runs (the background
+    process), so that the training process does not import matplotlib to send it."""
+    from shiprl.analysis.plots import figure_baselines as compute
+
+    return compute(run_dir)
