@@ -347,7 +347,7 @@ def plot_success_map(run_dir, out=None, grid: int = MAP_GRID,
     horizon = min(params.max_steps, MAP_MAX_STEPS) * params.num_gates
     baseline = "course-over-ground pursuit" if params.has_current else "pursuit baseline"
     if baseline_grid is None:
-        baseline_grid = success_grid(PursuitController(params, over_ground=True), params, grid)
+        baseline_grid = pursuit_success_grid(params, grid)
     maps = {
         "learned policy": success_grid(load_policy(run_dir / "policy.pt", params), params, grid),
         baseline: baseline_grid,
@@ -412,9 +412,14 @@ def figure_baselines(run_dir, grid: int = MAP_GRID, random_episodes: int = 200) 
                  "level": random_level(params, reward_params(cfg), str(info["init"]),
                                        random_episodes)}
     if params.course.name != "random":
-        baselines["baseline_grid"] = success_grid(PursuitController(params, over_ground=True),
-                                                  params, grid)
+        baselines["baseline_grid"] = pursuit_success_grid(params, grid)
     return baselines
+
+
+def pursuit_success_grid(params: ShipParams, grid: int = MAP_GRID):
+    """The success map's lower row: :func:`success_grid` of the pursuit (the course-over-ground
+    pursuit under a current)."""
+    return success_grid(PursuitController(params, over_ground=True), params, grid)
 
 
 def write_run_figures(run_dir, grid: int = MAP_GRID, random_episodes: int = 200,
@@ -429,10 +434,9 @@ def write_run_figures(run_dir, grid: int = MAP_GRID, random_episodes: int = 200,
     ``random_episodes``) spares the rollouts that do not depend on the policy.
     """
     run_dir = Path(run_dir)
-    if baselines is not None and (baselines.get("grid"), baselines.get("random_episodes")) \
-            != (grid, random_episodes):
-        baselines = None  # computed for other figures
-    baselines = baselines or {}
+    if baselines is None or (baselines["grid"], baselines["random_episodes"]) != (grid,
+                                                                                 random_episodes):
+        baselines = {}  # none, or computed for other figures
     level, baseline_grid = baselines.get("level"), baselines.get("baseline_grid")
     if worker is not None:
         worker.submit_call(plot_success_map, run_dir, grid=grid, baseline_grid=baseline_grid)

@@ -402,7 +402,8 @@ class ShipSteeringEnv(EnvBase):
             return tensordict
         fresh = self._fresh_episodes(rows.numel())
         keys = list(tensordict.keys(True, True))
-        keys += [key for key in fresh.keys(True, True) if key not in set(keys)]
+        present = set(keys)
+        keys += [key for key in fresh.keys(True, True) if key not in present]
         return tensordict.update(self._placed(fresh, rows, tensordict, keys))
 
     def _placed(self, fresh: TensorDictBase, rows: torch.Tensor, tensordict: TensorDictBase,
