@@ -29,8 +29,9 @@ of the time per step of ``env.step`` to that of ``bare``. Above N = 65536 (defau
 at 1,048,576) rollout and Collector are left out and T is 10.
 
 Section ``optim``: optimisation steps per second (batch 256, the paper's sizes) of the
-pipeline's learners, of its DDPG update as it ran before :mod:`shiprl.training.compile`, of a plain
-PyTorch DDPG loop and of Stable-Baselines3's DDPG, TD3 and SAC (``pip install .[bench]``), all
+pipeline's learners, of its DDPG update as it ran before :mod:`shiprl.training.compile`, of its
+NAF update on TorchRL's own replay sampling (the pipeline samples with
+:class:`shiprl.training.replay.UniformSampler`, the same batches), of a plain PyTorch DDPG loop and of Stable-Baselines3's DDPG, TD3 and SAC (``pip install .[bench]``), all
 round-robin in one process, for each ``--optim-threads``; and the FLOP bound: every matrix
 product of the DDPG update (forward and backward, batch 256) as torch sgemm calls and nothing
 else (:func:`gemm_runner`), timed in the same round-robin, gives the updates/s bound and,
@@ -45,6 +46,7 @@ import argparse
 import statistics
 import time
 from collections.abc import Callable
+from functools import partial
 
 import torch
 
@@ -343,23 +345,28 @@ def eager_update_runner(algo: str, updates: int) -> Callable[[], int]:
 
 
 def pipeline_update_runner(algo: str, updates: int, compile_cfg=None,
-                           overrides: tuple[str, ...] = ("optimizer.fused=true",)
-                           ) -> Callable[[], int]:
+                           overrides: tuple[str, ...] = ("optimizer.fused=true",),
+                           torchrl_sample: bool = False) -> Callable[[], int]:
     """The update as the trainer runs it now: :class:`shiprl.training.compile.UpdateStep` (the
     learner's losses, DDPG's fused; the guard's one host check; foreach soft update) with
-    fused Adam, on a replay sample per step."""
+    fused Adam, on a replay sample per step drawn as the trainer draws it
+    (:class:`shiprl.training.replay.UniformSampler`; ``torchrl_sample``: by TorchRL's
+    ``TensorDictReplayBuffer.sample``, the same batch)."""
     from shiprl.training.compile import make_update
+    from shiprl.training.replay import uniform_sampler
 
     learner, buffer, optimizer, target_update, cfg = _learning_setup(algo, overrides)
     update = make_update(learner, optimizer, target_update, compile_cfg,
                          clip_norm=cfg.algo.clip_grad_norm)
+    batch = cfg.replay_buffer.batch_size
+    sample = buffer.sample if torchrl_sample else partial(uniform_sampler(buffer).sample, batch)
     count = 0
 
     def run() -> int:
         nonlocal count
         for _ in range(updates):
             count += 1
-            update(buffer.sample(), count)
+            update(sample(), count)
         return updates
 
     return run
@@ -550,6 +557,8 @@ def optim_section(args: argparse.Namespace) -> None:
         "NAF (pipeline)": pipeline_update_runner("naf", steps),
         "NAF (NAFLoss)": pipeline_update_runner(
             "naf", steps, overrides=("optimizer.fused=true", "algo.fused_loss=false")),
+        "NAF (TorchRL's replay sample)": pipeline_update_runner("naf", steps,
+                                                                torchrl_sample=True),
         "SAC (pipeline)": pipeline_update_runner("sac", steps),
         "SAC (TorchRL's SACLoss)": pipeline_update_runner(
             "sac", steps, overrides=("optimizer.fused=true", "algo.fused_loss=false")),
@@ -583,6 +592,8 @@ def optim_section(args: argparse.Namespace) -> None:
                        ("DDPG pipeline / before", "DDPG (before)"),
                        ("TD3 pipeline / SB3 TD3", "SB3 TD3"),
                        ("NAF pipeline / NAFLoss", "NAF (NAFLoss)"),
+                       ("NAF pipeline / TorchRL's replay sample",
+                        "NAF (TorchRL's replay sample)"),
                        ("SAC pipeline / SB3 SAC", "SB3 SAC")):
         rows.append([name] + ["-" if base not in present else
                               f"{table[t][name.split()[0] + ' (pipeline)'] / table[t][base]:.2f}"

@@ -48,6 +48,7 @@ from shiprl.training.hooks import (
     RunClock,
     TargetUpdater,
 )
+from shiprl.training.replay import uniform_sampler
 from shiprl.training.residual import PriorAction, greedy_policy, make_prior, prior_name
 from shiprl.validation import (
     ConfigError,
@@ -126,11 +127,21 @@ class FlatReplayBufferTrainer(ReplayBufferTrainer):
 
     ``keys``: only these entries are stored (the loss's ``in_keys``, of those the collector
     writes); the collector writes about 19, the losses read 6, and sampling the others cost
-    most of a millisecond per update (README, Speed). None stores everything."""
+    most of a millisecond per update (README, Speed). None stores everything.
+
+    A uniform buffer is sampled by :class:`shiprl.training.replay.UniformSampler`: TorchRL's
+    batch from the same draw, without its bookkeeping (a third of the time per sample)."""
 
     def __init__(self, replay_buffer, batch_size: int, keys=None):
         super().__init__(replay_buffer, batch_size=batch_size)
         self.keys = None if keys is None else list(keys)
+        plain = not getattr(self, "iterate", False) and getattr(self, "device", None) is None
+        self.uniform = uniform_sampler(replay_buffer) if plain else None
+
+    def sample(self, batch):
+        if self.uniform is None:
+            return super().sample(batch)
+        return self.uniform.sample(self.batch_size)
 
     def extend(self, batch):
         self.replay_buffer.extend(replay_transitions(batch, self.keys))

@@ -1,0 +1,76 @@
+"""Uniform replay sampling without TorchRL's per-call bookkeeping, for the same batches.
+
+For a uniform ``RandomSampler`` over a one-dimensional ``LazyTensorStorage``, TorchRL's
+``TensorDictReplayBuffer.sample`` draws the indices with the storage's generator, indexes
+the stored tensordict with them (every entry, the stored ``"index"`` too), and writes the
+drawn indices as ``"index"``. Here that cost about half a millisecond per call: the
+tensordict indexing of a million-row storage, its locks and its info handling, an eighth of
+NAF's whole update at batch 256 (README, Speed).
+
+:class:`UniformSampler` draws the indices with the buffer's own sampler (so the same numbers
+from the same generator, and a resumed run draws what the uninterrupted one did), gathers
+each stored entry with one ``index_select`` and writes ``"index"`` as TorchRL does. The
+batch is TorchRL's, entry for entry (a test compares the two on the same generator state);
+:func:`uniform_sampler` returns None for any buffer it does not cover (prioritised or
+slice samplers, transforms, other storages, prefetching, pinned memory), which then samples
+through TorchRL itself.
+"""
+
+from __future__ import annotations
+
+from tensordict import TensorDict, TensorDictBase
+
+__all__ = ["UniformSampler", "uniform_sampler"]
+
+
+class UniformSampler:
+    """``sample(batch_size)``: what ``replay_buffer.sample(batch_size)`` returns, for the
+    buffers :func:`uniform_sampler` accepts."""
+
+    def __init__(self, replay_buffer):
+        self.replay_buffer = replay_buffer
+
+    def sample(self, batch_size: int) -> TensorDictBase:
+        buffer = self.replay_buffer
+        storage = buffer._storage
+        index, _ = buffer._sampler.sample(storage, batch_size)
+        nested: dict = {}
+        # the stored tensors as they are now (a loaded checkpoint may have replaced them)
+        for key, value in storage._storage.items(True, True):
+            key = key if isinstance(key, tuple) else (key,)
+            if key == ("index",):
+                continue  # the drawn rows are written below, as TorchRL does
+            level = nested
+            for name in key[:-1]:
+                level = level.setdefault(name, {})
+            level[key[-1]] = value.index_select(0, index)
+        nested["index"] = index
+        return TensorDict(nested, batch_size=index.shape, device=storage.device)
+
+
+def uniform_sampler(replay_buffer) -> UniformSampler | None:
+    """A :class:`UniformSampler` of ``replay_buffer``, or None where it would not return
+    TorchRL's own batch: only a ``TensorDictReplayBuffer`` (exactly that class) with a
+    ``RandomSampler`` (with replacement), a one-dimensional ``LazyTensorStorage``, the
+    round-robin writer, no transforms, no prefetching and no pinned memory."""
+    from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
+    from torchrl.data.replay_buffers.writers import TensorDictRoundRobinWriter
+
+    buffer = replay_buffer
+    if type(buffer) is not TensorDictReplayBuffer:
+        return None
+    storage = getattr(buffer, "_storage", None)
+    if (type(getattr(buffer, "_sampler", None)) is not RandomSampler
+            or type(storage) is not LazyTensorStorage
+            or type(getattr(buffer, "_writer", None)) is not TensorDictRoundRobinWriter):
+        return None
+    transform = getattr(buffer, "_transform", None)
+    if transform is not None and len(transform):
+        return None
+    if (getattr(buffer, "_sample_unit", None) is not None
+            or getattr(buffer, "_prefetch_cap", 0)
+            or getattr(buffer, "_pin_memory", False)
+            or getattr(buffer._writer, "tracks_generations", False)
+            or getattr(storage, "ndim", 1) != 1):
+        return None
+    return UniformSampler(buffer)
