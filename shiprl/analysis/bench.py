@@ -31,7 +31,8 @@ at 1,048,576) rollout and Collector are left out and T is 10.
 Section ``optim``: optimisation steps per second (batch 256, the paper's sizes) of the
 pipeline's learners, of its DDPG update as it ran before :mod:`shiprl.training.compile`, of its
 NAF update on TorchRL's own replay sampling (the pipeline samples with
-:class:`shiprl.training.replay.UniformSampler`, the same batches), of a plain PyTorch DDPG loop and of Stable-Baselines3's DDPG, TD3 and SAC (``pip install .[bench]``), all
+:class:`shiprl.training.replay.UniformSampler`, the same batches), of a plain PyTorch DDPG
+loop and of Stable-Baselines3's DDPG, TD3 and SAC (``pip install .[bench]``), all
 round-robin in one process, for each ``--optim-threads``; and the FLOP bound: every matrix
 product of the DDPG update (forward and backward, batch 256) as torch sgemm calls and nothing
 else (:func:`gemm_runner`), timed in the same round-robin, gives the updates/s bound and,
