@@ -34,18 +34,17 @@ class UniformSampler:
         buffer = self.replay_buffer
         storage = buffer._storage
         index, _ = buffer._sampler.sample(storage, batch_size)
-        nested: dict = {}
-        # the stored tensors as they are now (a loaded checkpoint may have replaced them)
-        for key, value in storage._storage.items(True, True):
-            key = key if isinstance(key, tuple) else (key,)
-            if key == ("index",):
-                continue  # the drawn rows are written below, as TorchRL does
-            level = nested
-            for name in key[:-1]:
-                level = level.setdefault(name, {})
-            level[key[-1]] = value.index_select(0, index)
-        nested["index"] = index
-        return TensorDict(nested, batch_size=index.shape, device=storage.device)
+        # the stored tensors as they are now (a loaded checkpoint may have replaced them);
+        # the stored "index" is left out: the drawn rows are written instead, as TorchRL does
+        rows = _gathered(storage._storage.exclude("index"), index)
+        rows["index"] = index
+        return TensorDict(rows, batch_size=index.shape, device=storage.device)
+
+
+def _gathered(data: TensorDictBase, index) -> dict:
+    """``data``'s rows at ``index``, as nested dicts of tensors (one ``index_select`` each)."""
+    return {key: _gathered(value, index) if isinstance(value, TensorDictBase)
+            else value.index_select(0, index) for key, value in data.items()}
 
 
 def uniform_sampler(replay_buffer) -> UniformSampler | None:
