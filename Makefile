@@ -76,7 +76,7 @@ sweep: install  ## the results sweep: 4 learners x 2 inits x 5 seeds, two jobs a
 		hydra/launcher=joblib hydra.launcher.n_jobs=2 trainer.progress_bar=false \
 		hydra.sweep.dir=$(SWEEP) $(ARGS)
 
-# The tuning sweep (README, "Choosing the defaults"): each setting of TUNE_SETTINGS changes one
+# The tuning sweep (docs/results.md, "Choosing the defaults"): each setting of TUNE_SETTINGS changes one
 # key from the defaults, over TUNE_SEEDS, two jobs at a time; the table judges them on the
 # validation starts only (python -m shiprl.tuning), never on the test starts.
 TUNE          ?= outputs/multirun/tuning
@@ -103,7 +103,7 @@ report: install  ## Markdown table of a multirun folder: make report RUN=outputs
 # The figures are seed 0's, found by their summaries (SWEEP may also gather several sweeps:
 # multirun folders inside it count too).
 JOB = $(BIN)/python -m shiprl.report $(SWEEP) --job
-docs: install  ## README table and figures from the sweep folder SWEEP
+docs: install  ## the results table (docs/report.md) and figures from the sweep folder SWEEP
 	$(BIN)/python -m shiprl.plots $(SWEEP)
 	$(BIN)/python -m shiprl.report $(SWEEP)
 	cp $(SWEEP)/learning_curves.png docs/learning_curves.png

@@ -22,7 +22,7 @@ env:
   init: random               # start states; set by the init group (conf/init/)
   num_ships: 16              # ships simulated in one batched environment
   num_envs: 1                # batched environments stepped in series (SerialEnv when > 1)
-  compile: false             # torch.compile the env step's dynamics (pays off at large num_ships; README, Speed)
+  compile: false             # torch.compile the env step's dynamics (pays off at large num_ships; docs/speed.md)
   edge_starts:               # training only: a share of the random starts drawn near a wall, heading out (shiprl.envs.ship_env.sample_edge_starts)
     fraction: 0.0            # chance that a random training start is such an edge start (0: the paper's uniform starts exactly)
     width: 40.0              # m: how far from the wall edge starts lie
@@ -62,9 +62,9 @@ replay_buffer:               # TorchRL's TensorDictReplayBufferConfig
 
 optimizer:                   # TorchRL's AdamConfig; learning rates come from algo.*_lr / algo.lr
   eps: 1.0e-8                # Adam epsilon (torch's default; TorchRL's config defaults to 1e-4)
-  fused: true                # torch's fused Adam kernel (measured faster than the default for-loop; README, Speed)
+  fused: true                # torch's fused Adam kernel (measured faster than the default for-loop; docs/speed.md)
 
-compile:                     # torch.compile (README, Speed): 20-56 s of compiling for at most 1.4x here, so off
+compile:                     # torch.compile (docs/speed.md): 20-56 s of compiling for at most 1.4x here, so off
   enabled: false             # compile the whole update (losses, backward, Adam) and the collector's policy
   mode: null                 # torch.compile mode: null | reduce-overhead | max-autotune
   cudagraphs: false          # CUDA only: CudaGraphModule around the compiled update (refused on the CPU)
@@ -77,9 +77,9 @@ exploration:                 # the noise of algo.noise, on the normalised action
   eps_init: 1.0              # initial multiplier of the noise
   eps_end: 0.1               # final multiplier, reached after annealing_frames (= eps_init: no annealing)
   annealing_frames: 1600000  # frames (ships x steps) over which the multiplier goes from eps_init to eps_end;
-                             # 100000 steps of the 16 ships: the schedule the results were measured with (README, Training);
+                             # 100000 steps of the 16 ships: the schedule the results were measured with (docs/training.md, "The exploration schedule");
                              # the noise stays near eps_init within a run: annealed over 100000 frames it was no better for
-                             # DDPG and TD3 and much worse for DDPG under the current (README, "The exploration schedule")
+                             # DDPG and TD3 and much worse for DDPG under the current (docs/training.md, "The exploration schedule")
   gaussian_std: 0.1          # std of the Gaussian noise (algo.noise=gaussian; the TD3 paper's 0.1)
 
 eval:                        # greedy (noise-free) evaluation; init=fixed uses the fixed start for both sets

@@ -37,7 +37,7 @@ class StateFeatures(nn.Module):
     and compensated), as sin, cos; without a current it is ``"gate"``. ``"wall"`` is
     ``"gate"`` and the nearness of each wall, ``exp(-distance / WALL_SCALE)`` for the west,
     east, south and north walls: the starts that some controller saves and the learners lose
-    lie 20-30 m from a wall, heading out (README, "How close to the attainable"), where
+    lie 20-30 m from a wall, heading out (docs/results.md, "How close to the attainable"), where
     whether a hard turn still clears the wall turns on a few metres that the scaled (x, y)
     barely tell apart.
     """
@@ -201,7 +201,7 @@ class NAFNetwork(nn.Module):
 
     - ``"tanh"`` (Gu et al.'s form): mu = tanh(head). Where the best action is at the bound,
       the head can grow until tanh saturates and its gradient is gone for good (a greedy
-      policy stuck at one bound everywhere: README, "Saturated tanh outputs").
+      policy stuck at one bound everywhere: docs/training.md, "Saturated tanh outputs").
     - ``"clip"``: mu = the head itself, unbounded, and the greedy action is clip(mu, -1, 1).
       With one action dimension Q is a concave parabola in a, so that clipped mu is exactly
       the best action within the bound, and the state's value, the target's V(s'), is Q at

@@ -15,5 +15,5 @@ critic_lr: 1.0e-3            # critic learning rate (Adam)
 actor_final_init: 3.0e-3     # uniform init bound of the actor's last layer
 critic_final_init: 3.0e-4    # uniform init bound of the critic's last layer
 fused_loss: true             # one shared critic pass (shiprl.algorithms.fused); false: TorchRL's loss as it is
-actor_bound: 3.0             # |the actor's pre-tanh output| beyond this is penalised, so tanh cannot saturate for good (null = off); chosen on validation (README, "Choosing the defaults")
+actor_bound: 3.0             # |the actor's pre-tanh output| beyond this is penalised, so tanh cannot saturate for good (null = off); chosen on validation (docs/results.md, "Choosing the defaults")
 actor_bound_coef: 1.0        # weight of that penalty, mean squared excess

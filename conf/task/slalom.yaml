@@ -5,9 +5,9 @@ env:
   current:
     max_speed: 0.0           # no current
   reward:
-    kind: progress           # distance gained to the target gate's nearest point: NAF seeds 0-2 took 0.970-0.998x the pursuit's steps on the validation starts both pass, against 1.063x (paper's reward) and 1.023-1.125x (span) (README, "Beyond the paper")
+    kind: progress           # distance gained to the target gate's nearest point: NAF seeds 0-2 took 0.970-0.998x the pursuit's steps on the validation starts both pass, against 1.063x (paper's reward) and 1.023-1.125x (span) (docs/tasks.md)
   course:
     name: slalom             # the three gates above
 trainer:
   early_stop:
-    target_success: null     # train the whole budget: after the first 97% validation the steps kept falling (README, "Beyond the paper")
+    target_success: null     # train the whole budget: after the first 97% validation the steps kept falling (docs/tasks.md)

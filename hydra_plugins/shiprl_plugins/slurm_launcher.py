@@ -6,7 +6,7 @@ submitit's SLURM launcher, one task per job with one CPU per torch thread, whose
 
     minutes = ceil(total_frames * updates_per_frame / updates_per_second / 60 + overhead_min)
 
-Training time is dominated by the optimisation steps (README, Speed), so the steps a job may
+Training time is dominated by the optimisation steps (docs/speed.md), so the steps a job may
 take, at an assumed rate, set its limit; early stopping only ends a job sooner. Needs the
 ``slurm`` extra: ``pip install "shiprl[slurm]"`` (hydra-submitit-launcher).
 """

@@ -10,7 +10,7 @@ the state features, the first layer and the state part of the second layer,
 critic does, and the one at (s, mu(s)) from it by adding ``(mu(s) - a) / max_rate *
 W2[:, -1]`` (detached). Slicing ``W2`` in the critic's own path instead costs two
 zero-filled gradient buffers of its size a step: the whole layer measured 1.1-1.2x faster
-DDPG updates (README, Speed). So the fused losses run one critic pass on the replay
+DDPG updates (docs/speed.md). So the fused losses run one critic pass on the replay
 states instead of two, and the actor loss back-propagates through a rank-one term instead
 of the critic's 401 x 300 layer. The values and gradients are those of ``DDPGLoss`` up to
 float rounding (tests/test_compile.py checks both on a fixed batch).

@@ -62,7 +62,7 @@ class SAC(DDPG):
         entropy is that of the normalised action plus log(max_rate) per dimension, so the
         target moves by the same amount (-1 - 1.340 = -2.340 for 15 deg/s). TorchRL's
         ``"auto"`` takes minus the dimension in the action's own units: here a policy kept
-        about four times as wide (README, "Choosing the defaults")."""
+        about four times as wide (docs/results.md, "Choosing the defaults")."""
         target = self.cfg.target_entropy
         if target != "auto":
             return float(target)

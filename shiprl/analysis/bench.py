@@ -524,7 +524,7 @@ def gemm_runner(gemms, updates: int) -> Callable[[], int]:
     times per call, and nothing else. Its rate is the updates/s of an update that did only
     its sgemms, at the speed torch's sgemm has on this machine at that moment; timed
     round-robin beside the updates it bounds, since this machine's speed moves by up to 1.7x
-    within seconds (Speed, README), and a bound timed apart from them makes their ratio one of
+    within seconds (docs/speed.md), and a bound timed apart from them makes their ratio one of
     two moments."""
     generator = torch.Generator().manual_seed(0)
     ops = {gemm: gemm_op(*gemm, generator=generator) for gemm in dict.fromkeys(gemms)}

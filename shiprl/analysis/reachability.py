@@ -15,7 +15,7 @@ The reachable fraction is a lower bound of what the best controller attains (eac
 controller that passes from those starts), and the starts outside it are what the family
 cannot save, not a proof that nothing can. On the 1000 test starts the pursuit passes from
 97.5% and the family from 98.1%; every start outside it lies within about 20 m of a wall,
-heading out (README, "How close to the attainable").
+heading out (docs/results.md, "How close to the attainable").
 
 Given controllers (run folders, ``policy.pt`` files or baselines, as ``shiprl.evaluate``'s
 ``policy=``) are rolled from the same starts, and the

@@ -246,7 +246,7 @@ def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
     ``torch.remainder(angle + pi, 2 pi) - pi``, written as eager torch computes that
     remainder (``fmod``, then ``+ 2 pi`` where negative): bit for bit the same values, eager
     or compiled. torch.compile's own CPU lowering of ``remainder`` (a floor division) is about
-    3x slower and rounds otherwise beyond one turn (README, Speed)."""
+    3x slower and rounds otherwise beyond one turn (docs/speed.md)."""
     turn = 2.0 * math.pi
     shifted = torch.fmod(angle + math.pi, turn)
     return torch.where(shifted < 0, shifted + turn, shifted) - math.pi
@@ -260,8 +260,8 @@ def wrap_turn(angle: torch.Tensor) -> torch.Tensor:
     [-pi, pi) (each start is wrapped, :func:`shiprl.envs.ship_env.validated_starts`), and the
     difference of two angles in [-pi, pi]. Compiled, ``fmod`` is the costliest operation of
     the step (one vectorised ``fmod`` of a million floats takes about as long as a sine and a
-    cosine together), and :func:`_wrap_one_turn` runs env.compile 1.2x faster (README,
-    Speed); eager, one ``fmod`` kernel is cheaper than its selects, so eager torch runs
+    cosine together), and :func:`_wrap_one_turn` runs env.compile 1.2x faster
+    (docs/speed.md); eager, one ``fmod`` kernel is cheaper than its selects, so eager torch runs
     :func:`wrap_angle` itself. Compiled, an angle beyond that range is brought only one turn
     closer."""
     if not torch.compiler.is_compiling():
@@ -313,7 +313,7 @@ def euler_step(state: torch.Tensor, rate: torch.Tensor, params: ShipParams,
     # Built column by column ([4, ...] then moved last): the same values as stacking on the
     # last dim, but each column is contiguous, so a compiled step (env.compile) reads and
     # writes whole vectors; interleaved (x, y, theta, theta_dot) rows keep torch.compile's
-    # CPU code scalar, about 3x slower at a million ships (README, Speed).
+    # CPU code scalar, about 3x slower at a million ships (docs/speed.md).
     return torch.stack(
         (
             x + dx,

@@ -87,8 +87,8 @@ def sample_edge_starts(
     The wall is one of the four with equal chance, the position uniform along it and in depth,
     the heading uniform within 90 degrees of the wall's outward normal and the turning rate
     uniform in its bound. These are the starts where the direction of the first turn decides
-    whether the ship stays in the field (README, "How close to the attainable"); uniform starts
-    seldom give them.
+    whether the ship stays in the field (docs/results.md, "How close to the attainable");
+    uniform starts seldom give them.
     """
     size = params.field_size
     u = torch.rand(n, 5, generator=generator, device=device, dtype=dtype)

@@ -1,5 +1,6 @@
 """The penalty that keeps a tanh output's pre-activation where tanh still has a gradient
-(NAF's ``mu_bound``, the actor-critics' ``actor_bound``; README, "Saturated tanh outputs")."""
+(NAF's ``mu_bound``, the actor-critics' ``actor_bound``; docs/training.md, "Saturated tanh
+outputs")."""
 
 from __future__ import annotations
 

@@ -278,7 +278,7 @@ def compile_column_major(step: Callable, bool_fields: tuple[str, ...] = (),
     compiled code returns them as floats, turned back into bools outside it. torch.compile's
     CPU code stores bools slowly: the environment's whole step with its five flags ran at
     2.1-3.8e7 ship-steps/s stored as bools and 0.84-1.2e8 stored as floats, then converted
-    (two threads, a million ships; README, Speed)."""
+    (two threads, a million ships; docs/speed.md)."""
     inner = step
     if bool_fields:
         def step(*args, **kwargs):

@@ -1,8 +1,8 @@
 """Demonstrations: episodes of a search controller put in the replay buffer before training.
 
 The learners reach the pursuit baseline's success and lose the same starts it loses, among
-them starts near a wall, heading out, that a hard turn to one side saves (README, "How close
-to the attainable"). ``demonstrations.episodes`` rolls the controller that
+them starts near a wall, heading out, that a hard turn to one side saves (docs/results.md, "How
+close to the attainable"). ``demonstrations.episodes`` rolls the controller that
 :mod:`shiprl.analysis.reachability` searches for, start by start, from that many starts of
 their own: the shortest hard turn of the family that passes the gate, then the pursuit (the
 pursuit alone where it passes), and stores the passing episodes' transitions in the replay

@@ -5,7 +5,7 @@ For a uniform ``RandomSampler`` over a one-dimensional ``LazyTensorStorage``, To
 the stored tensordict with them (every entry, the stored ``"index"`` too), and writes the
 drawn indices as ``"index"``. Here that cost about half a millisecond per call: the
 tensordict indexing of a million-row storage, its locks and its info handling, an eighth of
-NAF's whole update at batch 256 (README, Speed).
+NAF's whole update at batch 256 (docs/speed.md).
 
 :class:`UniformSampler` draws the indices with the buffer's own sampler (so the same numbers
 from the same generator, and a resumed run draws what the uninterrupted one did), gathers

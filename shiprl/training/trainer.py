@@ -127,7 +127,7 @@ class FlatReplayBufferTrainer(ReplayBufferTrainer):
 
     ``keys``: only these entries are stored (the loss's ``in_keys``, of those the collector
     writes); the collector writes about 19, the losses read 6, and sampling the others cost
-    most of a millisecond per update (README, Speed). None stores everything.
+    most of a millisecond per update (docs/speed.md). None stores everything.
 
     A uniform buffer is sampled by :class:`shiprl.training.replay.UniformSampler`: TorchRL's
     batch from the same draw, without its bookkeeping (a third of the time per sample)."""
