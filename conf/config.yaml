@@ -105,6 +105,7 @@ trainer:
   early_stop:                # stop training early, judged on the periodic validation (null = off)
     target_success: 0.97     # stop once validation success reaches this (init=fixed: 1.0, the start passes)
     patience: null           # stop after this many validations without a better policy
+    patience_from_success: 0.9   # ... counted only once the best validation success has reached this, so a run that has not learned yet (validations of a few %) is never stopped by it (null: from the first validation)
 
 demonstrations:              # episodes of a search controller in the replay buffer before training (shiprl/training/demonstrations.py)
   episodes: 0                # starts demonstrated (0: none); the controller's passing episodes are stored, whole

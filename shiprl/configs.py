@@ -191,6 +191,7 @@ class EvalConfig:
 class EarlyStopConfig:
     target_success: float | None = 0.97
     patience: int | None = None
+    patience_from_success: float | None = 0.9
 
 
 @dataclass

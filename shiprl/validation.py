@@ -201,6 +201,10 @@ def validate_config(cfg: DictConfig) -> None:
     if stop.patience is not None:
         _check(stop.patience >= 1, "trainer.early_stop.patience", stop.patience,
                "an integer >= 1, or null (off)")
+    floor = stop.get("patience_from_success")
+    if floor is not None:
+        _check(0 <= floor <= 1, "trainer.early_stop.patience_from_success", floor,
+               "a number in [0, 1], or null (from the first validation)")
     if stop.target_success is not None or stop.patience is not None:
         _check(cfg.eval.every_frames > 0, "eval.every_frames", cfg.eval.every_frames,
                "an integer > 0 while trainer.early_stop is on (it reads the periodic "

@@ -49,7 +49,8 @@ def test_background_validation_gives_the_rows_selection_and_figures_of_in_proces
     from shiprl.validation import reward_params, ship_params
 
     extra = ("collector.total_frames=4096", "eval.every_frames=512", "trainer.figures=true",
-             "trainer.early_stop.target_success=null", "trainer.early_stop.patience=1")
+             "trainer.early_stop.target_success=null", "trainer.early_stop.patience=1",
+             "trainer.early_stop.patience_from_success=null")
     here, here_summary = run(tmp_path, "here", False, *extra)
     there, there_summary = run(tmp_path, "there", True, *extra)
     assert here_summary["stop_reason"].startswith("no better validation success for 1 "
@@ -290,3 +291,41 @@ def test_idle_work_runs_between_validations_and_never_in_their_place():
     evaluator.pending = None
     evaluator._start_idle()  # once only
     assert evaluator.worker.requests == ["rollout", "call", "rollout"]
+
+
+# The validation successes of SAC, seed 6, from random starts on the gate at this release's
+# defaults (its evaluations.csv, every 10240 frames): a long start near 0, then learning.
+SAC_SEED_6 = [0.026, 0.122, 0.02, 0.006, 0.022, 0.562, 0.938, 0.94, 0.876, 0.88, 0.89, 0.952,
+              0.968, 0.968, 0.964, 0.968]
+
+
+@pytest.mark.parametrize(
+    ("patience", "floor", "stop_at"),
+    [(3, None, 5),      # counted from the first validation: stopped before learning
+     (3, 0.9, 11),      # counted once the best reached 0.9: three after 0.94
+     (4, 0.9, None),    # 0.952 comes fourth after 0.94: never stopped
+     (1, 1.0, None)],   # a floor never reached
+)
+def test_patience_counts_only_once_the_best_has_reached_its_floor(tmp_path, patience, floor,
+                                                                  stop_at):
+    """``GreedyEvaluator``'s early stop on patience, on a real run's validation successes:
+    the number of the validation that stops it (None: none does)."""
+    from types import SimpleNamespace
+
+    from shiprl.training.hooks import GreedyEvaluator, RunClock
+
+    evaluator = GreedyEvaluator(torch.nn.Linear(2, 1), torch.zeros(1, 4), None, None, tmp_path,
+                                10240, SimpleNamespace(episodes=0), RunClock(),
+                                patience=patience, patience_from=floor)
+    stopped = None
+    for n, success in enumerate(SAC_SEED_6, start=1):
+        summary = {"success_rate": success, "out_of_bounds_rate": 1 - success,
+                   "timeout_rate": 0.0, "mean_steps_to_gate": 1000.0, "mean_return": 0.0}
+        evaluator._record(10240 * n, 0, summary, state={})
+        if evaluator.stop_reason is not None:
+            stopped = n
+            break
+    assert stopped == stop_at
+    if stop_at is not None:
+        assert evaluator.stop_reason == (f"no better validation success for {patience} "
+                                         f"evaluations at {10240 * stop_at} frames")

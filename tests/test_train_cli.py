@@ -422,9 +422,10 @@ def test_a_resumed_run_keeps_the_best_policy_found_before_the_resume(tmp_path):
 
 def test_early_stopping_on_patience_stops_and_stays_stopped_on_resume(tmp_path):
     # Untrained policies all fail in 100 steps: no evaluation beats the first, so patience 2
-    # stops training at the third evaluation.
+    # counted from the first validation stops training at the third evaluation.
     run_dir = train(tmp_path, "run", "collector.total_frames=4096",
-                    "trainer.early_stop.patience=2")
+                    "trainer.early_stop.patience=2",
+                    "trainer.early_stop.patience_from_success=null")
     summary = json.loads((run_dir / "summary.json").read_text())
     rows = read_rows(run_dir / "evaluations.csv")
     assert all(float(r["success_rate"]) == 0.0 for r in rows)
@@ -434,6 +435,19 @@ def test_early_stopping_on_patience_stops_and_stays_stopped_on_resume(tmp_path):
     result = shiprl(str(run_dir), cwd=tmp_path, module="shiprl.resume")
     assert result.returncode == 0, result.stderr[-3000:]
     assert json.loads((run_dir / "summary.json").read_text())["frames"] == 768
+
+
+def test_patience_waits_for_the_best_validation_to_reach_its_floor(tmp_path):
+    # The same untrained run with the default floor (0.9): its best validation stays at 0,
+    # so the patience never counts and the run trains its whole budget.
+    run_dir = train(tmp_path, "run", "collector.total_frames=1536",
+                    "trainer.early_stop.patience=2")
+    rows = read_rows(run_dir / "evaluations.csv")
+    assert all(float(r["success_rate"]) == 0.0 for r in rows)
+    assert [int(r["frames"]) for r in rows] == [256, 512, 768, 1024, 1280, 1536]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["frames"] == 1536
+    assert summary["stop_reason"] == "collector.total_frames=1536 reached"
 
 
 def test_every_metric_is_logged_once_at_the_configured_interval(tmp_path):

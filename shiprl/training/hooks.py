@@ -171,7 +171,9 @@ class GreedyEvaluator(TrainerHookBase):
     - ``first_target``: the first evaluation reaching ``target`` success (episodes, frames and
       wall time it took);
     - early stopping: when ``stop_at`` success is reached, or ``patience`` evaluations passed
-      without a better one, it asks the trainer to stop and records ``stop_reason``.
+      without a better one once the best has reached ``patience_from`` success, it asks the
+      trainer to stop and records ``stop_reason``. The floor keeps a run that has not learned
+      yet from being stopped: before learning, validations of a few per cent rank by noise.
 
     With a ``worker`` (:class:`shiprl.training.background.RolloutWorker`, ``eval.background``)
     the rollout of the validation at frame F runs in that process while training goes on,
@@ -186,7 +188,8 @@ class GreedyEvaluator(TrainerHookBase):
     def __init__(self, policy, starts: torch.Tensor, params, reward, run_dir: Path,
                  every_frames: int, recorder: EpisodeRecorder, clock: RunClock,
                  target: float = 0.97, stop_at: float | None = None,
-                 patience: int | None = None, seed: int = 0, device="cpu",
+                 patience: int | None = None, patience_from: float | None = None,
+                 seed: int = 0, device="cpu",
                  lag_frames: int = 0, save_policy=None):
         self.policy, self.starts, self.params, self.reward = policy, starts, params, reward
         # called with (weights, frames) for every validated policy (eval.save_policies)
@@ -204,6 +207,7 @@ class GreedyEvaluator(TrainerHookBase):
         self.every_frames = every_frames
         self.recorder, self.clock = recorder, clock
         self.target, self.stop_at, self.patience = target, stop_at, patience
+        self.patience_from = patience_from
         self.table = CsvTable(Path(run_dir) / "evaluations.csv", EVAL_COLUMNS)
         self.rows = 0
         self.last_frames = 0
@@ -335,7 +339,9 @@ class GreedyEvaluator(TrainerHookBase):
         if self.stop_at is not None and success >= self.stop_at:
             self.stop_reason = (f"validation success {success:.3f} reached the target "
                                 f"{self.stop_at} at {frames} frames")
-        elif self.patience is not None and self.since_best >= self.patience:
+        elif (self.patience is not None and self.since_best >= self.patience
+              and (self.patience_from is None
+                   or self.best["success_rate"] >= self.patience_from)):
             self.stop_reason = (f"no better validation success for {self.since_best} "
                                 f"evaluations at {frames} frames")
         if self.trainer is not None:

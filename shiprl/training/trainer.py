@@ -299,6 +299,7 @@ def build(cfg: DictConfig, run_dir: Path, demonstrate: bool = True) -> TrainingG
         greedy, evaluation_starts(cfg, params, "validation"), params, reward,
         run_dir, cfg.eval.every_frames, recorder, clock, target=cfg.eval.target_success,
         stop_at=stop.target_success, patience=stop.patience,
+        patience_from=stop.get("patience_from_success"),
         seed=evaluation_seed(cfg, "validation"), device=device,
         lag_frames=cfg.eval.background_batches * cfg.collector.frames_per_batch,
         save_policy=(validated_policy_saver(greedy, params, run_dir)
