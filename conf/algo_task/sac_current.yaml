@@ -3,8 +3,11 @@
 # Over seeds 0-4 every run found its best validated policy at 61,440-81,920 frames and none
 # improved after three validations without improvement; read off their evaluations.csv,
 # patience 3 keeps the same selected policies after 543-945 s instead of 874-1541 s, and
-# seed 4 rerun with it wrote the same rows and policy in 540 s against 882 s (docs/tasks.md). On the gate from random starts SAC keeps no patience: its seed 4
-# there found its best after four validations without improvement.
+# seed 4 rerun with it wrote the same rows and policy in 540 s against 882 s (docs/tasks.md).
+# The count starts once the best validation has reached trainer.early_stop.patience_from_success
+# (0.9), as it did in all five runs. On the gate from random starts SAC keeps no patience: two
+# of ten seeds improved after 3 and 6 validations without improvement (docs/results.md, "No
+# patience for SAC on the gate, and the patience's floor").
 trainer:
   early_stop:
     patience: 3              # stop after 3 validations without a better policy (the 97% target stays too)
