@@ -450,6 +450,26 @@ def test_patience_waits_for_the_best_validation_to_reach_its_floor(tmp_path):
     assert summary["stop_reason"] == "collector.total_frames=1536 reached"
 
 
+@pytest.mark.parametrize(("saved", "overrides", "floor"), [
+    (0.9, [], 0.9),       # written with the floor: kept
+    (None, [], None),     # written before it existed: counted from the first validation
+    (None, ["trainer.early_stop.patience_from_success=0.5"], 0.5),  # the command line wins
+])
+def test_a_resume_keeps_the_patience_floor_the_run_was_written_with(tmp_path, saved, overrides,
+                                                                    floor):
+    from omegaconf import OmegaConf
+
+    from shiprl.configs import compose_config
+    from shiprl.training.resume import load_run_config
+
+    cfg = OmegaConf.create(OmegaConf.to_container(compose_config([])))  # as a run saves it
+    if saved is None:
+        del cfg.trainer.early_stop["patience_from_success"]
+    (tmp_path / ".hydra").mkdir()
+    OmegaConf.save(cfg, tmp_path / ".hydra" / "config.yaml")
+    assert load_run_config(tmp_path, overrides).trainer.early_stop.patience_from_success == floor
+
+
 def test_every_metric_is_logged_once_at_the_configured_interval(tmp_path):
     run_dir = train(tmp_path, "run", "algo=ddpg", "trainer.log_every_frames=128")
     scalars = next((run_dir / "logs").glob("*/scalars"))

@@ -26,6 +26,7 @@ RESUMABLE_PREFIXES = ("collector.total_frames", "trainer.", "eval.", "threads", 
                       "logger.")
 
 log = logging.getLogger("shiprl")
+_ABSENT = object()
 
 
 def load_run_config(run_dir: Path, overrides: list[str]):
@@ -43,6 +44,11 @@ def load_run_config(run_dir: Path, overrides: list[str]):
             )
     schema = OmegaConf.structured(ShipRLConfig)
     cfg = OmegaConf.merge(schema, saved, OmegaConf.from_dotlist(overrides))
+    floor = "trainer.early_stop.patience_from_success"
+    if (OmegaConf.select(saved, floor, default=_ABSENT) is _ABSENT
+            and not any(item.startswith(floor + "=") for item in overrides)):
+        # a run written before the patience had a floor counted it from the first validation
+        OmegaConf.update(cfg, floor, None)
     return cfg
 
 
