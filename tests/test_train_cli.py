@@ -193,6 +193,8 @@ BAD_VALUES = [
     ("compile.cudagraphs=true", "compile.cudagraphs=true is invalid on device cpu"),
     ("compile.mode=fastest", "compile.mode='fastest' is invalid"),
     ("eval.background_batches=0", "eval.background_batches=0 is invalid"),
+    ("trainer.early_stop.patience_from_success=1.5",
+     "trainer.early_stop.patience_from_success=1.5 is invalid"),
     ("eval.background=maybe", "eval.background='maybe' is invalid"),
     ("demonstrations.episodes=-1", "demonstrations.episodes=-1 is invalid"),
     ("demonstrations.starts=corner", "demonstrations.starts='corner' is invalid"),
