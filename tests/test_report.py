@@ -95,6 +95,8 @@ def test_cli_adds_baselines_and_writes_report_md(multirun, capsys):
     assert rows[("pursuit baseline", "fixed")]["success [95% CI]"].startswith("0.000")
     assert not rows[("pursuit baseline", "random")]["success [95% CI]"].startswith("0.000")
     assert "random: 50 random starts drawn with seed 12345" in written
+    # The title names the sweep folder, not the path of the machine it ran on.
+    assert written.splitlines()[0] == "# Results: multi"
 
 
 def test_t_interval_matches_the_textbook_value():

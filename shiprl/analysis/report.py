@@ -399,7 +399,9 @@ def build_report(
     missing = unfinished_jobs(folder)
     if missing:
         note += f" Left out, no summary.json yet: jobs {', '.join(missing)}."
-    return f"# Results: {Path(folder)}\n\n{markdown_table(rows)}\n\n{note}\n"
+    # The folder's own name only: the report is copied into docs/ (make docs), where the
+    # path of the machine that ran the sweep would mean nothing.
+    return f"# Results: {Path(folder).resolve().name}\n\n{markdown_table(rows)}\n\n{note}\n"
 
 
 def main(argv: list[str] | None = None) -> int:
