@@ -204,6 +204,8 @@ class TrainerConfig:
     trajectory_stride: int = 10
     figures: bool = True
     select_best: bool = True
+    lr_schedule: str = "constant"
+    lr_end_fraction: float = 0.0
     early_stop: EarlyStopConfig = field(default_factory=EarlyStopConfig)
 
 

@@ -22,6 +22,7 @@ from shiprl.models import FEATURES
 from shiprl.training.compile import CompileOptions
 from shiprl.training.demonstrations import check_demonstrations
 from shiprl.training.device import resolve_device
+from shiprl.training.hooks import LR_SCHEDULES
 from shiprl.training.residual import PRIORS
 
 NOISES = ("ou", "gaussian", "none")
@@ -194,6 +195,12 @@ def validate_config(cfg: DictConfig) -> None:
            "(validation starts must not be test starts)")
     _check(0 < cfg.eval.target_success <= 1, "eval.target_success", cfg.eval.target_success,
            "a number in (0, 1]")
+    schedule = cfg.trainer.get("lr_schedule", "constant")
+    _check(schedule in LR_SCHEDULES, "trainer.lr_schedule", schedule,
+           f"one of {', '.join(LR_SCHEDULES)}")
+    end = cfg.trainer.get("lr_end_fraction", 0.0)
+    _check(isinstance(end, int | float) and not isinstance(end, bool) and 0 <= end <= 1,
+           "trainer.lr_end_fraction", end, "a number in [0, 1]")
     stop = cfg.trainer.early_stop
     if stop.target_success is not None:
         _check(0 < stop.target_success <= 1, "trainer.early_stop.target_success",

@@ -196,6 +196,10 @@ BAD_VALUES = [
     ("trainer.early_stop.patience_from_success=1.5",
      "trainer.early_stop.patience_from_success=1.5 is invalid"),
     ("eval.background=maybe", "eval.background='maybe' is invalid"),
+    ("trainer.lr_schedule=cosine", "trainer.lr_schedule='cosine' is invalid: expected one of "
+     "constant, linear"),
+    ("trainer.lr_schedule=linear trainer.lr_end_fraction=1.5",
+     "trainer.lr_end_fraction=1.5 is invalid"),
     ("demonstrations.episodes=-1", "demonstrations.episodes=-1 is invalid"),
     ("demonstrations.starts=corner", "demonstrations.starts='corner' is invalid"),
     ("demonstrations.episodes=4 demonstrations.seed=12345",
@@ -534,14 +538,16 @@ def test_a_bug_while_building_keeps_its_traceback_and_the_run_folder(tmp_path):
     assert run_dir.is_dir()
 
 
-def test_a_killed_and_resumed_run_is_the_uninterrupted_run(tmp_path):
+@pytest.mark.parametrize("schedule", [
+    [], ["trainer.lr_schedule=linear", "trainer.lr_end_fraction=0.1"]], ids=["constant", "linear"])
+def test_a_killed_and_resumed_run_is_the_uninterrupted_run(tmp_path, schedule):
     """SIGKILL after the first checkpoint, resume: the metrics and the final policy are those
-    of the same run left alone (wall times aside)."""
+    of the same run left alone (wall times aside), with the learning rates' schedule too."""
     import signal
     import time
 
     config = [*TINY, "collector.total_frames=2048", "trainer.checkpoint_every_frames=512",
-              "trainer.updates_per_frame=1", "algo=td3", "trainer.figures=false"]
+              "trainer.updates_per_frame=1", "algo=td3", "trainer.figures=false", *schedule]
     whole = tmp_path / "whole"
     assert shiprl(*config, f"hydra.run.dir={whole}", cwd=tmp_path).returncode == 0
     killed = tmp_path / "killed"
@@ -629,6 +635,54 @@ def test_the_noise_anneals_over_annealing_frames_of_collected_frames(tmp_path, n
     assert sorted(logged) == [128, 256, 384, 512]
     for frames, eps in logged.items():
         assert eps == pytest.approx(max(0.1, 1.0 - 0.9 * frames / 512), abs=1e-5), frames
+
+
+def test_the_linear_schedule_sets_every_group_s_rate_from_the_frames_collected():
+    """Hand-computed rates: 1000 frames, down to 0.1 of the configured ones, so at 500 frames
+    the multiplier is 1 - 0.9 * 0.5 = 0.55, and it stays at 0.1 past the budget."""
+    from shiprl.training.hooks import LearningRateSchedule
+
+    weights = [torch.nn.Parameter(torch.zeros(2)), torch.nn.Parameter(torch.zeros(3))]
+    optimizer = torch.optim.Adam([{"params": [weights[0]], "lr": 1e-3},
+                                  {"params": [weights[1]], "lr": 4e-4}])
+    schedule = LearningRateSchedule(optimizer, total_frames=1000, end_fraction=0.1)
+
+    class Trainer:  # what the hook reads and writes of TorchRL's Trainer
+        collected_frames = 0
+        logged: list = []
+
+        def register_op(self, dest, op):
+            assert dest == "pre_optim_steps"
+            self.op = op
+
+        def _log(self, **values):
+            self.logged.append(values)
+
+    trainer = Trainer()
+    schedule.register(trainer)
+    for frames, factor in [(0, 1.0), (500, 0.55), (1000, 0.1), (2000, 0.1)]:
+        trainer.collected_frames = frames
+        trainer.op()
+        lrs = [group["lr"] for group in optimizer.param_groups]
+        assert lrs == pytest.approx([1e-3 * factor, 4e-4 * factor], rel=1e-12), frames
+        assert trainer.logged[-1] == {"lr_factor": pytest.approx(factor)}
+
+
+def test_a_run_on_the_linear_schedule_logs_its_rates_multiplier_per_batch(tmp_path):
+    """512 frames down to a quarter: the multiplier 1 - 0.75 * frames / 512 at each batch
+    (the first after the 128 warm-up frames); the constant default logs none."""
+    run_dir = train(tmp_path, "run", "algo=ddpg", "trainer.lr_schedule=linear",
+                    "trainer.lr_end_fraction=0.25", "trainer.log_every_frames=128")
+    (log,) = run_dir.glob("logs/*/scalars/lr_factor.csv")
+    with log.open() as f:
+        logged = {int(float(frames)): float(factor) for frames, factor in csv.reader(f)}
+    assert logged == pytest.approx({128: 0.8125, 256: 0.625, 384: 0.4375, 512: 0.25})
+    constant = train(tmp_path, "constant", "algo=ddpg", "trainer.log_every_frames=128")
+    assert not list(constant.glob("logs/*/scalars/lr_factor.csv"))
+    # the same run but for the rates: its last weights differ
+    scheduled, same = (torch.jit.load(str(d / "policy_last.pt")).state_dict()
+                       for d in (run_dir, constant))
+    assert any(not torch.equal(scheduled[k], same[k]) for k in scheduled)
 
 
 def _snapshot(folder: Path) -> dict:

@@ -420,6 +420,41 @@ class ExplorationAnnealer(StatelessHook):
                                                 else self.module.sigma))
 
 
+LR_SCHEDULES = ("constant", "linear")
+
+
+class LearningRateSchedule(StatelessHook):
+    """Stable-Baselines3's linear learning-rate schedule, on frames: before each batch's
+    optimisation steps every parameter group's rate is set to its configured value times
+    ``1 - (1 - end_fraction) * min(1, frames / total_frames)``, ``frames`` the frames
+    collected so far (this batch's included). So the rates fall from the configured ones to
+    ``end_fraction`` of them at ``collector.total_frames``.
+
+    It keeps no state: the rates follow from the frames, which the checkpoint holds, so a
+    resumed run sets the rates an uninterrupted one did (a resume that raises
+    ``collector.total_frames`` stretches the rest of the schedule, as SB3's does)."""
+
+    def __init__(self, optimizer: torch.optim.Optimizer, total_frames: int,
+                 end_fraction: float):
+        self.optimizer = optimizer
+        self.initial = [group["lr"] for group in optimizer.param_groups]
+        self.total_frames, self.end_fraction = int(total_frames), float(end_fraction)
+
+    def register(self, trainer: Trainer, name: str = "lr_schedule") -> None:
+        self.trainer = trainer
+        trainer.register_op("pre_optim_steps", self)
+
+    def factor(self, frames: int) -> float:
+        """The rates' multiplier after ``frames`` collected frames."""
+        return 1.0 - (1.0 - self.end_fraction) * min(1.0, frames / self.total_frames)
+
+    def __call__(self) -> None:
+        factor = self.factor(self.trainer.collected_frames)
+        for group, lr in zip(self.optimizer.param_groups, self.initial, strict=True):
+            group["lr"] = lr * factor
+        self.trainer._log(lr_factor=factor)
+
+
 class RunClock(TrainerHookBase):
     """Wall time of the run, accumulated across resumes."""
 

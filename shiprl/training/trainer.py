@@ -44,6 +44,7 @@ from shiprl.training.hooks import (
     ExplorationAnnealer,
     GreedyEvaluator,
     GuardedOptimizationStepper,
+    LearningRateSchedule,
     RandomStreams,
     RunClock,
     TargetUpdater,
@@ -291,6 +292,9 @@ def build(cfg: DictConfig, run_dir: Path, demonstrate: bool = True) -> TrainingG
         ExplorationAnnealer(learner.exploration).register(trainer)
         trainer.exploration_module = learner.exploration  # checkpointed with the run
     UpdateWeights(collector, update_weights_interval=1).register(trainer)
+    if cfg.trainer.get("lr_schedule", "constant") == "linear":
+        LearningRateSchedule(optimizer, cfg.collector.total_frames,
+                             cfg.trainer.lr_end_fraction).register(trainer)
     clock = RunClock()
     clock.register(trainer)
     stop = cfg.trainer.early_stop
