@@ -102,7 +102,7 @@ trainer:
   trajectory_stride: 10      # keep every n-th position of training episodes for the figures
   figures: true              # write the run's figures at the end of training
   select_best: true          # policy.pt = the best validated policy (false: the last one); policy_last.pt is always the last
-  lr_schedule: constant      # learning rates over training: constant | linear (SB3's linear schedule, on frames: from algo.*_lr down to lr_end_fraction of them at collector.total_frames; validated lower for NAF, docs/training.md)
+  lr_schedule: constant      # learning rates over training: constant | linear (SB3's linear schedule, on frames: from algo.*_lr down to lr_end_fraction of them at collector.total_frames; validated lower for NAF and SAC, docs/training.md)
   lr_end_fraction: 0.0       # linear: the fraction of the configured rates reached at collector.total_frames, in [0, 1]
   early_stop:                # stop training early, judged on the periodic validation (null = off)
     target_success: 0.97     # stop once validation success reaches this (init=fixed: 1.0, the start passes)
