@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
+from omegaconf import MISSING, OmegaConf
 
 # Importing this module registers TorchRL's config groups (logger, optimizer, replay_buffer,
 # storage, ...) in the ConfigStore.
@@ -231,7 +231,7 @@ class CompileConfig:
 @dataclass
 class ShipRLConfig:
     seed: int = 0
-    threads: int = 1
+    threads: Any = "auto"  # auto | an integer >= 1 (shiprl.training.threads)
     device: str = "auto"
     env: EnvConfig = field(default_factory=EnvConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
@@ -257,6 +257,11 @@ def register_configs() -> None:
     cs.store(group="algo", name="naf_schema", node=NAFConfig)
     cs.store(group="algo", name="td3_schema", node=TD3Config)
     cs.store(group="algo", name="sac_schema", node=SACConfig)
+    # ${cpus_per_job:${threads}}: the CPUs a SLURM or Ray launcher reserves for one job
+    if not OmegaConf.has_resolver("cpus_per_job"):
+        from shiprl.training.threads import cpus_per_job
+
+        OmegaConf.register_new_resolver("cpus_per_job", cpus_per_job)
 
 
 register_configs()

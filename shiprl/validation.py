@@ -8,7 +8,6 @@ Each error names the key, its value and what is allowed.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import fields, replace
 
 import torch
@@ -24,6 +23,7 @@ from shiprl.training.demonstrations import check_demonstrations
 from shiprl.training.device import resolve_device
 from shiprl.training.hooks import LR_SCHEDULES
 from shiprl.training.residual import PRIORS
+from shiprl.training.threads import resolve_threads, usable_cores
 
 NOISES = ("ou", "gaussian", "none")
 
@@ -103,18 +103,17 @@ BACKGROUND = ("auto", True, False)
 
 def background_validation(cfg: DictConfig, device: torch.device) -> bool:
     """Whether the run validates in a second process (``eval.background``): ``auto`` means
-    on the CPU when this process may use more cores than its ``threads`` (a SLURM task of
-    one CPU, or a one-core machine, validates in the training process); true and false say
-    so. Never without a periodic validation."""
+    on the CPU when this process may use more than one core (a SLURM task of one CPU, or a
+    one-core machine, validates in the training process); a run whose threads take every
+    core lends the rollouts one of them while they run
+    (:meth:`shiprl.training.hooks.GreedyEvaluator.start_worker`). True and false say so.
+    Never without a periodic validation."""
     value = cfg.eval.background
     if not cfg.eval.every_frames:
         return False
     if value == "auto":
-        try:
-            cores = len(os.sched_getaffinity(0))
-        except AttributeError:  # not on Linux
-            cores = os.cpu_count() or 1
-        return torch.device(device).type == "cpu" and cores > cfg.threads
+        cores = usable_cores()
+        return torch.device(device).type == "cpu" and cores > 1
     return bool(value)
 
 
@@ -125,7 +124,10 @@ def validate_config(cfg: DictConfig) -> None:
     _check(cfg.env.init in INITS, "env.init", cfg.env.init, f"one of {INITS}")
     params = ship_params(cfg)
     reward_params(cfg)
-    _check(cfg.threads >= 1, "threads", cfg.threads, "an integer >= 1")
+    try:
+        resolve_threads(cfg.threads)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
     device = run_device(cfg)
     _check(cfg.seed >= 0, "seed", cfg.seed, "an integer >= 0")
     _check(cfg.env.num_ships >= 1, "env.num_ships", cfg.env.num_ships, "an integer >= 1")

@@ -16,9 +16,14 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 # Under pytest-xdist (`make test`) each worker is one of the cores: one torch thread each, as
-# the training jobs run, since two threads per worker would contend for the same two cores.
+# the jobs of a two-job sweep run, since two threads per worker would contend for the same two
+# cores.
 if os.environ.get("PYTEST_XDIST_WORKER"):
     torch.set_num_threads(1)
+# OMP_NUM_THREADS=1 caps `threads=auto` (shiprl.training.threads) in this process and in the
+# runs it starts, so that every test trains as a sweep's job does, on one thread with the
+# validation in the background (tests/test_threads.py unsets it to test auto itself).
+os.environ["OMP_NUM_THREADS"] = "1"
 
 DATA = Path(__file__).resolve().parent / "data"
 POS_TOL = 1e-4  # m, one float32 step against the float64 golden values

@@ -67,7 +67,7 @@ def test_background_validation_gives_the_rows_selection_and_figures_of_in_proces
         assert (there / name).read_bytes() == (here / name).read_bytes(), name
     cfg = compose_config([*BASE, *extra])
     params = ship_params(cfg)
-    torch.set_num_threads(cfg.threads)  # as the run tested it (pytest alone may have more)
+    torch.set_num_threads(1)  # as the run tested it: its rollouts run on one thread
     last = summarize(rollout(torch.jit.load(str(there / "policy_last.pt")),
                              evaluation_starts(cfg, params, "test"), params,
                              reward_params(cfg), seed=evaluation_seed(cfg, "test")))
@@ -92,9 +92,9 @@ def test_a_resume_sends_the_validation_in_flight_again(tmp_path):
 
 
 def test_auto_validates_in_the_background_only_with_a_core_to_spare(monkeypatch):
-    """``eval.background=auto``: on the CPU when the process may use more cores than its
-    torch threads; not with as many threads as cores, not on CUDA, never without a periodic
-    validation; true and false as set."""
+    """``eval.background=auto``: on the CPU when the process may use more than one core;
+    not on one core, not on CUDA, never without a periodic validation; true and false as
+    set."""
     import os
 
     from shiprl.configs import compose_config
@@ -107,7 +107,10 @@ def test_auto_validates_in_the_background_only_with_a_core_to_spare(monkeypatch)
         return background_validation(compose_config(list(overrides)), device)
 
     assert bg() and bg("threads=1")
-    assert not bg("threads=2") and not bg(device=cuda)
+    assert bg("threads=2") and not bg(device=cuda)  # training lends the rollouts a core
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    assert not bg() and not bg("threads=1")  # one core: validate in the training process
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
     assert not bg("eval.every_frames=0") and not bg("eval.every_frames=0", "eval.background=true")
     assert bg("threads=2", "eval.background=true") and not bg("eval.background=false")
 
@@ -218,7 +221,8 @@ def test_ctrl_c_stops_a_background_run_cleanly(tmp_path):
 
 def test_a_joblib_sweep_validates_in_the_background(tmp_path):
     """A job of Hydra's joblib launcher runs in a loky worker, whose global start method
-    ("loky") a spawned child cannot set: the rollout process starts there too."""
+    ("loky") a spawned child cannot set: the rollout process starts there too. With no
+    OMP_NUM_THREADS, ``threads=auto`` gives each of the two jobs half the cores."""
     import os
     import subprocess
     import sys
@@ -226,7 +230,8 @@ def test_a_joblib_sweep_validates_in_the_background(tmp_path):
     from tests.test_train_cli import ROOT
 
     sweep = tmp_path / "sweep"
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONWARNINGS": "ignore"}
+    env = {**{k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"},
+           "PYTHONPATH": str(ROOT), "PYTHONWARNINGS": "ignore"}
     result = subprocess.run(
         [sys.executable, "-m", "shiprl", "-m", "algo=naf,ddpg", *BASE,
          "collector.total_frames=512", "eval.background=true",
@@ -237,6 +242,8 @@ def test_a_joblib_sweep_validates_in_the_background(tmp_path):
     for job in ("0", "1"):
         frames = [int(r["frames"]) for r in read_rows(sweep / job / "evaluations.csv")]
         assert frames == [256, 512], job
+        summary = json.loads((sweep / job / "summary.json").read_text())
+        assert summary["threads"] == max(1, len(os.sched_getaffinity(0)) // 2), job
 
 
 class StubWorker:

@@ -75,6 +75,29 @@ def test_the_optim_table_divides_rates_of_the_same_round_robin(monkeypatch, caps
     assert rows["sgemm GFLOP/s (the bound's 462 MFLOP per update)"] == "55.4"  # 120 x 461.8M
 
 
+def test_the_train_table_runs_the_thread_counts_round_robin_and_divides_them(monkeypatch,
+                                                                            capsys):
+    # The short runs replaced by fixed rates: every repeat runs every learner at every thread
+    # count in turn, the table shows the medians and the last count's frames/s over the first.
+    order = []
+    fps = {1: [100.0, 300.0, 200.0], 2: [150.0, 350.0, 400.0]}  # medians 200 and 350
+
+    def train_once(algo, threads):
+        order.append((algo, threads))
+        return fps[threads][sum(1 for a, t in order if (a, t) == (algo, threads)) - 1], 1.0
+
+    monkeypatch.setattr(bench, "_train_once", train_once)
+    bench.train_section(bench.parse_args(["--train-threads", "1,2", "--repeats", "3"]))
+    algos = ["ddpg", "naf", "td3", "sac"]
+    assert order == [(a, t) for _ in range(3) for a in algos for t in (1, 2)]
+    rows = [[c.strip() for c in line.split("|")[1:-1]]
+            for line in capsys.readouterr().out.splitlines() if line.startswith("|")]
+    assert rows[0][-1] == "2 / 1 thr."
+    assert [r[0] for r in rows[2:]] == algos
+    for row in rows[2:]:
+        assert row[1] == "200" and row[3] == "350" and row[-1] == "1.75"
+
+
 def test_sb3_runner_is_none_without_stable_baselines3(monkeypatch):
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import raises ImportError
     assert bench.sb3_update_runner("ddpg", 1) is None

@@ -614,35 +614,56 @@ def optim_section(args: argparse.Namespace) -> None:
     print()
 
 
-@section("train")
-def train_section(args: argparse.Namespace) -> None:
-    """End-to-end training throughput: the whole trainer graph (collector, replay, updates,
-    soft updates, hooks) on 5120 frames after 1024 warm-up frames, defaults otherwise."""
+def _train_once(algo: str, threads: int) -> tuple[float, float]:
+    """(frames/s, optimisation steps/s) of one short run of the whole graph on ``threads``."""
     import tempfile
 
     from shiprl.configs import compose_config
     from shiprl.training.trainer import build
 
+    cfg = compose_config([
+        f"algo={algo}", "collector.total_frames=6144", "collector.init_random_frames=1024",
+        "eval.every_frames=0", "trainer.progress_bar=false", f"threads={threads}",
+    ])
+    with tempfile.TemporaryDirectory() as run_dir:
+        graph = build(cfg, run_dir)  # sets torch's threads to cfg.threads
+        start = time.perf_counter()
+        graph.trainer.train()
+        elapsed = time.perf_counter() - start
+    return graph.trainer.collected_frames / elapsed, graph.trainer._optim_count / elapsed
+
+
+@section("train")
+def train_section(args: argparse.Namespace) -> None:
+    """End-to-end training throughput: the whole trainer graph (collector, replay, updates,
+    soft updates, hooks) on 5120 frames after 1024 warm-up frames, defaults otherwise, for
+    each ``--train-threads``: the runs round-robin (every learner at every thread count, then
+    again), so that each thread count sees the same machine load."""
+    counts, repeats = args.train_threads, min(args.repeats, 3)
+    before = torch.get_num_threads()
     print(f"## train: end-to-end training throughput (defaults, threads "
-          f"{torch.get_num_threads()}), median of {min(args.repeats, 3)} runs")
-    rows = []
-    for algo in ("ddpg", "naf", "td3", "sac"):
-        fps, ups = [], []
-        for _ in range(min(args.repeats, 3)):
-            cfg = compose_config([
-                f"algo={algo}", "collector.total_frames=6144",
-                "collector.init_random_frames=1024", "eval.every_frames=0",
-                "trainer.progress_bar=false", f"threads={torch.get_num_threads()}",
-            ])
-            with tempfile.TemporaryDirectory() as run_dir:
-                graph = build(cfg, run_dir)
-                start = time.perf_counter()
-                graph.trainer.train()
-                elapsed = time.perf_counter() - start
-            fps.append(graph.trainer.collected_frames / elapsed)
-            ups.append(graph.trainer._optim_count / elapsed)
-        rows.append([algo, f"{statistics.median(fps):.0f}", f"{statistics.median(ups):.0f}"])
-    print_table(["algo", "frames/s", "optimisation steps/s"], rows)
+          f"{', '.join(map(str, counts))}), median of {repeats} runs, round-robin")
+    algos = ("ddpg", "naf", "td3", "sac")
+    rates = {(a, t): [] for a in algos for t in counts}
+    for _ in range(repeats):
+        for algo in algos:
+            for threads in counts:
+                rates[algo, threads].append(_train_once(algo, threads))
+    torch.set_num_threads(before)
+    header, rows = ["algo"], []
+    for t in counts:
+        header += [f"frames/s, {t} thr.", f"optimisation steps/s, {t} thr."]
+    if len(counts) > 1:
+        header.append(f"{counts[-1]} / {counts[0]} thr.")
+    for algo in algos:
+        row, fps = [algo], {}
+        for t in counts:
+            fps[t] = statistics.median(r[0] for r in rates[algo, t])
+            row += [f"{fps[t]:.0f}", f"{statistics.median(r[1] for r in rates[algo, t]):.0f}"]
+        if len(counts) > 1:
+            row.append(f"{fps[counts[-1]] / fps[counts[0]]:.2f}")
+        rows.append(row)
+    print_table(header, rows)
     print()
 
 
@@ -660,6 +681,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--optim-threads", default="1,2",
                         type=lambda s: [int(v) for v in s.split(",") if v],
                         help="thread counts compared by the optim section (default: %(default)s)")
+    parser.add_argument("--train-threads", default=None,
+                        type=lambda s: [int(v) for v in s.split(",") if v],
+                        help="thread counts compared by the train section, round-robin "
+                             "(default: --threads)")
     parser.add_argument("--compile", action="store_true",
                         help="optim section: also time the torch.compile'd DDPG and NAF "
                              "updates (about a minute of compiling each)")
@@ -670,6 +695,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(f"--repeats={args.repeats} is invalid: expected >= 1")
     if args.threads < 1:
         parser.error(f"--threads={args.threads} is invalid: expected >= 1")
+    if args.train_threads is None:
+        args.train_threads = [args.threads]
+    if not args.train_threads or min(args.train_threads) < 1:
+        parser.error(f"--train-threads={args.train_threads} is invalid: expected integers "
+                     ">= 1")
     if not args.sizes or min(args.sizes) < 1:
         parser.error(f"--sizes={args.sizes} is invalid: expected positive integers")
     return args

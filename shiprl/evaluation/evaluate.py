@@ -22,7 +22,6 @@ import csv
 import json
 import math
 import sys
-from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -37,6 +36,7 @@ from shiprl.envs.task import CURRENT_COLUMNS, observation_layout, sample_current
 from shiprl.evaluation.baselines import BASELINES, make_baseline
 from shiprl.evaluation.rollout import (
     RolloutResult,
+    one_cpu_thread,
     rollout,
     steps_on_common_successes,
     success_by_current,
@@ -324,21 +324,6 @@ def write_starts_csv(path: str | Path, starts) -> Path:
 
 
 # ----------------------------------------------------------------------------- evaluation
-@contextmanager
-def one_cpu_thread():
-    """Run torch on one CPU thread inside the block, then restore the thread count.
-
-    A batched rollout is thousands of small tensor operations; extra intra-op threads only add
-    synchronisation, which on a busy machine made rollouts 5 to 20 times slower.
-    """
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
 def evaluate(
     controller, starts, params: ShipParams | None = None, reward: RewardParams | None = None,
     seed: int = 0,

@@ -11,6 +11,7 @@ the currents); random courses are drawn by the environment from ``seed``.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,23 @@ from shiprl.envs.task import observe
 
 PASSED, OUT_OF_BOUNDS, TIMED_OUT = "passed", "out_of_bounds", "timed_out"
 OUTCOMES = (PASSED, OUT_OF_BOUNDS, TIMED_OUT)
+
+
+@contextmanager
+def one_cpu_thread():
+    """Run torch on one CPU thread inside the block, then restore the thread count.
+
+    A batched rollout is thousands of small tensor operations; extra intra-op threads only add
+    synchronisation, which on a busy machine made rollouts 5 to 20 times slower. A run's
+    validations and tests roll on one thread whatever its ``threads``, in its own process or
+    in the background one, so their rows do not depend on where they ran.
+    """
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 @dataclass

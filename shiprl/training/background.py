@@ -3,8 +3,9 @@
 A validation rolls the greedy policy from 500 starts for up to thousands of steps: seconds of
 work every ``eval.every_frames`` frames, during which the training process would otherwise
 wait. :class:`RolloutWorker` runs those rollouts in a child process (``spawn``: no thread
-pool is forked) with the run's thread count and device, so that its results are those of
-the same rollout in the training process bit for bit. The child keeps a copy of the greedy
+pool is forked) on the run's device and on one thread, as the training process rolls them
+(``shiprl.evaluation.rollout.one_cpu_thread``), so that its results are those of the same
+rollout in the training process bit for bit. The child keeps a copy of the greedy
 policy; each request sends the weights to roll (or the path of an exported ``policy.pt``)
 and gets the :class:`~shiprl.evaluation.rollout.RolloutResult` back.
 

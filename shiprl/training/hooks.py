@@ -20,7 +20,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.trainers import DefaultOptimizationStepper, Trainer, TrainerHookBase
 
 from shiprl.envs.dynamics import check_action
-from shiprl.evaluation.rollout import rollout, summarize
+from shiprl.evaluation.rollout import one_cpu_thread, rollout, summarize
 from shiprl.training.compile import CompileOptions, ForeachSoftUpdate, make_update
 
 EPISODE_COLUMNS = ["episode", "frames", "return", "length", "success", "out_of_bounds",
@@ -196,6 +196,8 @@ class GreedyEvaluator(TrainerHookBase):
         self.save_policy = save_policy
         self.lag_frames = lag_frames
         self.worker = None  # set by start_worker (eval.background)
+        # training's torch threads, and those while a validation is in flight (start_worker)
+        self.train_threads = self.lent_threads = torch.get_num_threads()
         # the validation whose rollout runs in the worker: frames, episodes, due, weights
         self.pending: dict | None = None
         # work for the worker between validations (when_idle) and its result
@@ -238,16 +240,27 @@ class GreedyEvaluator(TrainerHookBase):
         self._start_idle()
 
     # ------------------------------------------------------------ background validation
-    def start_worker(self, threads: int) -> None:
+    def start_worker(self, lend_core: bool = False) -> None:
         """Validate in a :class:`~shiprl.training.background.RolloutWorker` from now on (and
-        send it the request a resumed checkpoint holds)."""
+        send it the request a resumed checkpoint holds). It rolls on one thread, as the
+        in-process validation does (``one_cpu_thread``), so the rows are the same either way.
+
+        ``lend_core``: this process's torch threads take every core (``threads=auto`` alone),
+        so while the process starts and while a validation (or the :meth:`when_idle` work) is
+        in flight, training runs on one thread fewer, and on all of them again once a result
+        is taken. These points are fixed by the frames, so a run switches at the same batches
+        every time."""
         from shiprl.training.background import RolloutWorker
 
+        self.train_threads = torch.get_num_threads()
+        self.lent_threads = max(1, self.train_threads - 1) if lend_core else self.train_threads
         if self.worker is None:
             self.worker = RolloutWorker(self.policy, self.params, self.reward, self.device,
-                                        threads)
+                                        threads=1)
+            torch.set_num_threads(self.lent_threads)  # while it starts: until a first result
         if self.pending is not None and not self.worker.busy:
             self.worker.submit(self.pending["state"], self.starts, self.seed)
+            torch.set_num_threads(self.lent_threads)
 
     def when_idle(self, function, *args) -> None:
         """Have the worker run ``function(*args)`` (a module-level function) once, when it
@@ -266,6 +279,7 @@ class GreedyEvaluator(TrainerHookBase):
         self._idle_call = None
         self.worker.submit_call(function, *args)
         self._idle_running = True
+        torch.set_num_threads(self.lent_threads)  # until finish_idle, at the next validation
 
     def finish_idle(self):
         """The result of the :meth:`when_idle` call, waiting for it if it runs (None if it
@@ -273,6 +287,7 @@ class GreedyEvaluator(TrainerHookBase):
         if self._idle_running:
             self._idle_running = False
             self.idle_result = self.worker.result()
+            torch.set_num_threads(self.train_threads)
         return self.idle_result
 
     def close_worker(self) -> None:
@@ -287,6 +302,7 @@ class GreedyEvaluator(TrainerHookBase):
         self.pending = {"frames": frames, "episodes": self.recorder.episodes,
                         "due": frames + self.lag_frames, "state": state}
         self.worker.submit(state, self.starts, self.seed)
+        torch.set_num_threads(self.lent_threads)
 
     def take_pending(self) -> None:
         """Record the validation in flight (waiting for its rollout), if there is one; without
@@ -296,11 +312,13 @@ class GreedyEvaluator(TrainerHookBase):
             return
         if self.worker is not None and self.worker.busy:
             result = self.worker.result()
+            torch.set_num_threads(self.train_threads)
         else:
             policy = copy.deepcopy(self.policy)
             policy.load_state_dict(pending["state"])
-            result = rollout(policy, self.starts, self.params, self.reward, seed=self.seed,
-                             device=self.device)
+            with one_cpu_thread():
+                result = rollout(policy, self.starts, self.params, self.reward, seed=self.seed,
+                                 device=self.device)
         self.pending = None
         self._record(pending["frames"], pending["episodes"], summarize(result),
                      pending["state"])
@@ -310,8 +328,9 @@ class GreedyEvaluator(TrainerHookBase):
         """Validate the policy now, in this process, and record it."""
         self.take_pending()
         self.last_frames = frames
-        summary = summarize(rollout(self.policy, self.starts, self.params, self.reward,
-                                    seed=self.seed, device=self.device))
+        with one_cpu_thread():
+            summary = summarize(rollout(self.policy, self.starts, self.params, self.reward,
+                                        seed=self.seed, device=self.device))
         self._record(frames, self.recorder.episodes, summary, None)
         return summary
 

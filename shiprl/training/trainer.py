@@ -33,7 +33,7 @@ from torchrl.trainers import ReplayBufferTrainer, Trainer, UpdateWeights
 from shiprl.algorithms import ALGORITHMS, Algorithm
 from shiprl.envs import RewardParams, ShipParams, ShipSteeringEnv, sample_starts
 from shiprl.envs.task import observation_layout, sample_currents
-from shiprl.evaluation.rollout import rollout, success_by_current, summarize
+from shiprl.evaluation.rollout import one_cpu_thread, rollout, success_by_current, summarize
 from shiprl.provenance import provenance
 from shiprl.training.compile import compile_policy
 from shiprl.training.demonstrations import add_demonstrations
@@ -51,6 +51,7 @@ from shiprl.training.hooks import (
 )
 from shiprl.training.replay import uniform_sampler
 from shiprl.training.residual import PriorAction, greedy_policy, make_prior, prior_name
+from shiprl.training.threads import resolve_threads, usable_cores
 from shiprl.validation import (
     ConfigError,
     background_validation,
@@ -243,7 +244,7 @@ def build(cfg: DictConfig, run_dir: Path, demonstrate: bool = True) -> TrainingG
     does not: its checkpoint's buffer, demonstrations included, replaces the buffer)."""
     run_dir = Path(run_dir)
     logger = make_logger(cfg, run_dir)  # first: a missing logger package fails early
-    torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(resolve_threads(cfg.threads))
     torch.manual_seed(cfg.seed)
     params, reward = ship_params(cfg), reward_params(cfg)
     device = run_device(cfg)
@@ -390,7 +391,7 @@ def train(cfg: DictConfig, run_dir: str | Path, graph: TrainingGraph) -> dict:
     resumed), then write the run's outputs."""
     stopped = graph.evaluator.stop_reason is not None  # an early-stopped run being resumed
     if background_validation(cfg, graph.learner.device):
-        graph.evaluator.start_worker(cfg.threads)
+        graph.evaluator.start_worker(lend_core=usable_cores() < torch.get_num_threads() + 1)
         if cfg.trainer.figures:  # their policy-free part, while the worker waits
             graph.evaluator.when_idle(figure_baselines, Path(run_dir))
     try:
@@ -412,8 +413,9 @@ def _test(policy_path: Path, cfg: DictConfig, graph: TrainingGraph, episodes=Non
     there, when already rolled)."""
     if episodes is None:
         policy = torch.jit.load(str(policy_path))
-        episodes = rollout(policy, evaluation_starts(cfg, graph.params, "test"), graph.params,
-                           graph.reward, seed=evaluation_seed(cfg, "test"))
+        with one_cpu_thread():
+            episodes = rollout(policy, evaluation_starts(cfg, graph.params, "test"),
+                               graph.params, graph.reward, seed=evaluation_seed(cfg, "test"))
     result = summarize(episodes)
     result["evaluation_episodes"] = result.pop("episodes")
     if graph.params.has_current:
@@ -476,7 +478,7 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
         "frames": frames,
         "optim_steps": trainer._optim_count,
         "wall_time_s": graph.clock.elapsed(),
-        "threads": cfg.threads,
+        "threads": evaluator.train_threads,  # training's torch threads (threads=auto resolved)
         "device": str(graph.learner.device),
         "provenance": provenance(),  # versions and processor: a seed's run differs across them
     }

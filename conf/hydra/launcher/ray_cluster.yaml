@@ -11,5 +11,5 @@ ray:
   init:                      # keyword arguments of ray.init()
     address: ${oc.env:RAY_ADDRESS,auto}  # ray://<head>:10001 (Ray Client), <head>:6379, or auto: the cluster of this node
   remote:                    # keyword arguments of ray.remote() for every job
-    num_cpus: ${threads}     # CPUs reserved per job = torch threads per job, as with joblib's n_jobs x threads
+    num_cpus: ${cpus_per_job:${threads}}  # CPUs reserved per job = torch threads per job (threads=auto: 1; Ray sets OMP_NUM_THREADS to it, which auto follows)
     max_retries: 0           # a failed job is not rerun (a training run is not idempotent)

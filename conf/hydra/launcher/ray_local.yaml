@@ -17,5 +17,5 @@ ray:
     include_dashboard: false # no dashboard web server
     num_cpus: null           # CPUs this Ray may use (null: all of this machine's)
   remote:                    # keyword arguments of ray.remote() for every job
-    num_cpus: ${threads}     # CPUs reserved per job = torch threads per job, as with joblib's n_jobs x threads
+    num_cpus: ${cpus_per_job:${threads}}  # CPUs reserved per job = torch threads per job (threads=auto: 1; Ray sets OMP_NUM_THREADS to it, which auto follows)
     max_retries: 0           # a failed job is not rerun (a training run is not idempotent)

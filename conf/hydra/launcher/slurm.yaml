@@ -9,7 +9,7 @@ timeout_min: null            # time limit per job, minutes; null = ceil(total_fr
 updates_per_second: 25       # optimisation steps per second assumed for the limit (half SAC's ~50/s, the slowest learner, on one shared core)
 overhead_min: 10             # minutes added to the limit for start-up, validations, the final test and figures
 submitit_folder: ${hydra.sweep.dir}/.submitit/%j  # submitit's job scripts, pickles and logs (%j: the SLURM job id)
-cpus_per_task: ${threads}    # CPUs per task = torch threads per job (threads: 1 measured fastest)
+cpus_per_task: ${cpus_per_job:${threads}}  # CPUs per task = torch threads per job (threads=auto: 1, and the job then trains on the CPUs it was given)
 gpus_per_node: null          # shiprl trains on the CPU: no GPU
 tasks_per_node: 1            # one task per job: a job is one training run
 mem_gb: 2                    # memory per job, GB (a default run peaks at about 0.6 GB)
