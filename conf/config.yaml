@@ -15,7 +15,7 @@ defaults:
   - optional algo_task_init: ${algo}_${task}_${init}   # a learner's settings for one task and kind of start, where measured (conf/algo_task_init/)
 
 seed: 0                      # seeds torch, the environment's start states and the OU noise
-threads: auto                # torch intra-op threads: auto = this process's cores / the joblib sweep's n_jobs (at most OMP_NUM_THREADS), so a run alone uses every core and a job of a two-job sweep one | an integer >= 1 (shiprl/training/threads.py)
+threads: 1                   # torch intra-op threads: an integer >= 1 | auto = this process's cores / the joblib sweep's n_jobs, at most OMP_NUM_THREADS (shiprl/training/threads.py); 1 measured as fast as auto for make train alone (docs/training.md, "Threads")
 device: auto                 # auto (CUDA when torch sees one, else the CPU) | cpu | cuda | cuda:N: env, networks, replay storage, collector, validation
 
 env:
@@ -89,7 +89,7 @@ eval:                        # greedy (noise-free) evaluation; init=fixed uses t
   test_starts: 1000          # random starts of the final test of policy.pt and policy_last.pt (summary.json)
   test_seed: 12345           # seed of the test starts (the same for every run; nothing is tuned on it)
   target_success: 0.97       # summary.json reports the frames and time to the first validation at this success
-  background: auto           # validate in a second process on a spare core while training goes on (the same rows and selection): auto = on the CPU when this process may use more cores than `threads` (a sweep's job; a run alone validates in-process on one thread) | true | false (in the training process)
+  background: auto           # validate in a second process on a spare core while training goes on (the same rows and selection): auto = on the CPU when this process may use more than one core (threads taking every core lend it one while it runs) | true | false (in the training process)
   background_batches: 3      # collector batches trained while a background validation runs; its result (selection, early stop) is taken after them
   save_policies: false       # also export every validated greedy policy as validated/policy_<frames>.pt (policy.pt's contract), for selection studies (python -m shiprl.selection)
 

@@ -231,7 +231,7 @@ class CompileConfig:
 @dataclass
 class ShipRLConfig:
     seed: int = 0
-    threads: Any = "auto"  # auto | an integer >= 1 (shiprl.training.threads)
+    threads: Any = 1  # an integer >= 1 | auto (shiprl.training.threads)
     device: str = "auto"
     env: EnvConfig = field(default_factory=EnvConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)

@@ -222,7 +222,7 @@ def test_ctrl_c_stops_a_background_run_cleanly(tmp_path):
 def test_a_joblib_sweep_validates_in_the_background(tmp_path):
     """A job of Hydra's joblib launcher runs in a loky worker, whose global start method
     ("loky") a spawned child cannot set: the rollout process starts there too. With no
-    OMP_NUM_THREADS, ``threads=auto`` gives each of the two jobs half the cores."""
+    OMP_NUM_THREADS, ``threads=auto`` gives each of the two jobs half the cores (one here)."""
     import os
     import subprocess
     import sys
@@ -234,7 +234,7 @@ def test_a_joblib_sweep_validates_in_the_background(tmp_path):
            "PYTHONPATH": str(ROOT), "PYTHONWARNINGS": "ignore"}
     result = subprocess.run(
         [sys.executable, "-m", "shiprl", "-m", "algo=naf,ddpg", *BASE,
-         "collector.total_frames=512", "eval.background=true",
+         "collector.total_frames=512", "eval.background=true", "threads=auto",
          "trainer.early_stop.target_success=null", "hydra/launcher=joblib",
          "hydra.launcher.n_jobs=2", f"hydra.sweep.dir={sweep}"],
         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
@@ -280,7 +280,8 @@ def test_idle_work_runs_between_validations_and_never_in_their_place():
     evaluator.__dict__.update(
         worker=StubWorker(), pending=None, rows=0, _idle_call=None, _idle_running=False,
         idle_result=None, policy=torch.nn.Linear(2, 1), recorder=SimpleNamespace(episodes=3),
-        lag_frames=0, starts=torch.zeros(2, 4), seed=0, last_frames=0)
+        lag_frames=0, starts=torch.zeros(2, 4), seed=0, last_frames=0,
+        train_threads=torch.get_num_threads(), lent_threads=torch.get_num_threads())
     evaluator.when_idle(lambda a, b: a + b, 2, 3)
     evaluator._start_idle()
     assert evaluator.worker.requests == []  # no validation recorded yet

@@ -86,12 +86,12 @@ def test_the_cluster_launchers_reserve_the_cpus_of_a_job(launcher, key):
                              return_hydra_config=True)
         return OmegaConf.select(cfg.hydra.launcher, key)
 
-    assert reserved() == 1  # auto: one CPU, and the job trains on what it is given
-    assert reserved("threads=4") == 4
+    assert reserved("threads=auto") == 1  # one CPU, and the job trains on what it is given
+    assert reserved() == 1 and reserved("threads=4") == 4  # the default one thread, and 4
 
 
 def test_a_run_alone_trains_on_every_core_and_is_the_run_of_one_thread(tmp_path, monkeypatch):
-    """The CLI with the default ``threads=auto`` and no OMP_NUM_THREADS trains on the cores
+    """The CLI with ``threads=auto`` and no OMP_NUM_THREADS trains on the cores
     this machine lets the process use (two in CI) and records it in summary.json. On this
     project's machine the run is the one-thread run bit for bit (the validations and tests
     roll on one thread either way): the same validation rows, training episodes and policies.
@@ -102,8 +102,8 @@ def test_a_run_alone_trains_on_every_core_and_is_the_run_of_one_thread(tmp_path,
     monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
     batch = ("replay_buffer.batch_size=256", "collector.frames_per_batch=256",
              "collector.init_random_frames=256", "collector.total_frames=768")
-    alone = train(tmp_path, "alone", *batch)
-    one = train(tmp_path, "one", *batch, "threads=1")
+    alone = train(tmp_path, "alone", *batch, "threads=auto")
+    one = train(tmp_path, "one", *batch)  # the default, one thread
     cores = len(os.sched_getaffinity(0))
     assert json.loads((alone / "summary.json").read_text())["threads"] == cores
     assert json.loads((one / "summary.json").read_text())["threads"] == 1

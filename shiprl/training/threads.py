@@ -1,12 +1,13 @@
 """The ``threads`` option: torch's intra-op threads of a training run.
 
-``auto`` (the default) gives a run the cores it has to itself: the cores this process may use
+``auto`` gives a run the cores it has to itself: the cores this process may use
 (its CPU affinity: a SLURM task's ``cpus_per_task``, a container's CPU set), divided by the
 jobs Hydra's joblib launcher runs at once in a sweep (``hydra.launcher.n_jobs``), and at most
 ``OMP_NUM_THREADS`` where that is set (Ray sets it to each task's ``num_cpus``). So a run
 alone on a two-core machine trains on two threads, and each job of a two-job sweep on one;
 two threads per job there would contend for the same two cores, which measured several times
-slower. A number sets the threads itself.
+slower. A number sets the threads itself; the default is 1, which ran ``make train`` (NAF)
+alone as fast as ``auto`` did (docs/training.md, "Threads").
 
 The thread count changes the last bits of some floats (a parallel reduction adds in another
 order), so a run is reproduced, and resumed exactly, with the same count: ``summary.json``
