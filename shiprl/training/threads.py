@@ -18,6 +18,9 @@ from __future__ import annotations
 
 import os
 
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
+
 __all__ = ["THREADS_CHOICES", "concurrent_jobs", "cpus_per_job", "resolve_threads",
            "usable_cores"]
 
@@ -37,11 +40,6 @@ def concurrent_jobs(cores: int | None = None) -> int:
     launcher's ``n_jobs`` (negative counts back from the cores, as joblib's does) in a
     multirun, else 1 (one run, the basic launcher's jobs in turn, or a launcher that places
     each job on cores of its own)."""
-    try:
-        from hydra.core.hydra_config import HydraConfig
-        from hydra.types import RunMode
-    except ImportError:  # pragma: no cover - hydra is a dependency
-        return 1
     if not HydraConfig.initialized():
         return 1
     hydra_cfg = HydraConfig.get()
