@@ -116,53 +116,49 @@ def test_a_run_alone_trains_on_every_core_and_is_the_run_of_one_thread(tmp_path,
 
 
 @pytest.mark.parametrize("lend", [True, False])
-def test_training_lends_the_rollouts_a_core_while_a_validation_is_in_flight(tmp_path,
-                                                                            monkeypatch, lend):
-    """With every core taken by training (``threads=auto`` alone), a validation sent to the
-    background process takes one training thread from its sending to the taking of its
-    result, at batches fixed by the frames; without lending the threads never change."""
+def test_training_lends_the_rollouts_a_core_while_a_validation_is_in_flight(tmp_path, lend):
+    """With every core taken by training (``threads=auto`` alone), the background process
+    (a real one, rolling the learner's greedy policy) takes one training thread from its
+    start to its first result, from each validation's sending to the taking of its result,
+    at batches fixed by the frames, and while the idle work runs; it rolls on one thread
+    itself. Without lending the threads never change. Closing it gives them back."""
     from types import SimpleNamespace
 
     import torch
 
-    from shiprl.envs import RewardParams, ShipParams
-    from shiprl.training import background, hooks
+    from shiprl.training import hooks
+    from shiprl.training.trainer import make_learner
+    from shiprl.validation import reward_params, ship_params
 
-    class Worker:  # the background process, answering at once
-        busy = False
-
-        def __init__(self, *args, **kwargs):
-            pass
-
-        def submit(self, state, starts, seed):
-            self.busy = True
-
-        def result(self):
-            self.busy = False
-
-        def close(self):
-            pass
-
-    monkeypatch.setattr(background, "RolloutWorker", Worker)
-    monkeypatch.setattr(hooks, "summarize", lambda result: dict.fromkeys(
-        hooks.EVAL_COLUMNS[3:], 0.5))
+    cfg = compose_config([])
+    params, reward = ship_params(cfg), reward_params(cfg)
+    greedy = make_learner(cfg, params).greedy
+    starts = torch.tensor([[100.0, 100.0, 0.5, 0.0], [500.0, 800.0, 1.0, 0.1]])
     before = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
         evaluator = hooks.GreedyEvaluator(
-            torch.nn.Linear(4, 1), torch.zeros(3, 4), ShipParams(), RewardParams(), tmp_path,
-            every_frames=300, recorder=SimpleNamespace(episodes=0),
-            clock=SimpleNamespace(elapsed=lambda: 0.0), lag_frames=100)
+            greedy, starts, params, reward, tmp_path, every_frames=300,
+            recorder=SimpleNamespace(episodes=0), clock=SimpleNamespace(elapsed=lambda: 0.0),
+            lag_frames=100)
         evaluator.trainer = SimpleNamespace(collected_frames=0, _log=lambda **kw: None)
         evaluator.start_worker(lend_core=lend)
         threads = []
-        for frames in range(100, 800, 100):
+        for frames in range(100, 900, 100):
+            if frames == 800:  # answered by the worker, with no validation in flight
+                evaluator.when_idle(torch.get_num_threads)
             evaluator.trainer.collected_frames = frames
             evaluator()
             threads.append(torch.get_num_threads())
+        assert evaluator.rows == 2
+        worker_threads = evaluator.finish_idle()  # its own threads
+        after_idle = torch.get_num_threads()
+        evaluator.close_worker()
+        closed = torch.get_num_threads()
     finally:
         torch.set_num_threads(before)
-    # lent from the start of the process to the first result, then from each sending (300
-    # and 600 frames) to its taking, 100 frames later
-    assert threads == ([1, 1, 1, 2, 2, 1, 2] if lend else [2] * 7)
-    assert evaluator.rows == 2
+    # lent from the start of the process to the first result (400 frames), then from each
+    # sending (300 and 600 frames) to its taking 100 frames later, and from the idle work's
+    # start (800) to its result
+    assert threads == ([1, 1, 1, 2, 2, 1, 2, 1] if lend else [2] * 8)
+    assert worker_threads == 1 and after_idle == 2 and closed == 2

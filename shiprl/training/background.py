@@ -112,9 +112,19 @@ def _serve(conn, policy, params, reward, device: str, threads: int) -> None:
 
 class RolloutWorker:
     """A child process rolling ``policy`` (a copy; only its weights change per request) with
-    ``params`` and ``reward`` on ``device``, ``threads`` torch threads."""
+    ``params`` and ``reward`` on ``device``, ``threads`` torch threads.
 
-    def __init__(self, policy: torch.nn.Module, params, reward, device="cpu", threads: int = 1):
+    ``lend_core``: this process's torch threads take every core (``threads=auto`` alone), so
+    it runs on one thread fewer while the child works: from the child's start to the first
+    result taken, and from each request's sending to the taking of its result. A caller
+    that sends and takes at points fixed by its own progress (the frames) switches at the
+    same points every time."""
+
+    def __init__(self, policy: torch.nn.Module, params, reward, device="cpu", threads: int = 1,
+                 lend_core: bool = False):
+        # this process's torch threads, and those while the child works (lend_core)
+        self.own_threads = torch.get_num_threads()
+        self.lent_threads = max(1, self.own_threads - 1) if lend_core else self.own_threads
         context = multiprocessing.get_context("spawn")
         self._conn, child = context.Pipe()
         self._process = context.Process(
@@ -126,6 +136,7 @@ class RolloutWorker:
             self._process.start()
         child.close()
         self._busy = False
+        torch.set_num_threads(self.lent_threads)  # while it starts: until a first result
 
     @property
     def busy(self) -> bool:
@@ -154,6 +165,7 @@ class RolloutWorker:
         except OSError as err:  # the child is gone: its end of the pipe is closed
             raise self._gone() from err
         self._busy = True
+        torch.set_num_threads(self.lent_threads)
 
     def _gone(self) -> BackgroundRolloutError:
         self._process.join(timeout=1)
@@ -178,12 +190,15 @@ class RolloutWorker:
             raise self._gone() from None
         finally:
             self._busy = False
+            torch.set_num_threads(self.own_threads)
         if status != "ok":
             raise BackgroundRolloutError(f"the background request failed:\n{value}")
         return value
 
     def close(self) -> None:
-        """Stop the child (waiting for nothing in flight)."""
+        """Stop the child (waiting for nothing in flight); this process has its own threads
+        back."""
+        torch.set_num_threads(self.own_threads)
         if self._process.is_alive():
             try:
                 self._conn.send(None)

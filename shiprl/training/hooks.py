@@ -196,8 +196,7 @@ class GreedyEvaluator(TrainerHookBase):
         self.save_policy = save_policy
         self.lag_frames = lag_frames
         self.worker = None  # set by start_worker (eval.background)
-        # training's torch threads, and those while a validation is in flight (start_worker)
-        self.train_threads = self.lent_threads = torch.get_num_threads()
+        self.train_threads = torch.get_num_threads()  # training's (summary.json)
         # the validation whose rollout runs in the worker: frames, episodes, due, weights
         self.pending: dict | None = None
         # work for the worker between validations (when_idle) and its result
@@ -247,20 +246,17 @@ class GreedyEvaluator(TrainerHookBase):
 
         ``lend_core``: this process's torch threads take every core (``threads=auto`` alone),
         so while the process starts and while a validation (or the :meth:`when_idle` work) is
-        in flight, training runs on one thread fewer, and on all of them again once a result
-        is taken. These points are fixed by the frames, so a run switches at the same batches
-        every time."""
+        in flight, training runs on one thread fewer (the worker's ``lend_core``). Requests
+        are sent and taken at points fixed by the frames, so a run switches at the same
+        batches every time."""
         from shiprl.training.background import RolloutWorker
 
         self.train_threads = torch.get_num_threads()
-        self.lent_threads = max(1, self.train_threads - 1) if lend_core else self.train_threads
         if self.worker is None:
             self.worker = RolloutWorker(self.policy, self.params, self.reward, self.device,
-                                        threads=1)
-            torch.set_num_threads(self.lent_threads)  # while it starts: until a first result
+                                        threads=1, lend_core=lend_core)
         if self.pending is not None and not self.worker.busy:
             self.worker.submit(self.pending["state"], self.starts, self.seed)
-            torch.set_num_threads(self.lent_threads)
 
     def when_idle(self, function, *args) -> None:
         """Have the worker run ``function(*args)`` (a module-level function) once, when it
@@ -279,7 +275,6 @@ class GreedyEvaluator(TrainerHookBase):
         self._idle_call = None
         self.worker.submit_call(function, *args)
         self._idle_running = True
-        torch.set_num_threads(self.lent_threads)  # until finish_idle, at the next validation
 
     def finish_idle(self):
         """The result of the :meth:`when_idle` call, waiting for it if it runs (None if it
@@ -287,7 +282,6 @@ class GreedyEvaluator(TrainerHookBase):
         if self._idle_running:
             self._idle_running = False
             self.idle_result = self.worker.result()
-            torch.set_num_threads(self.train_threads)
         return self.idle_result
 
     def close_worker(self) -> None:
@@ -302,7 +296,6 @@ class GreedyEvaluator(TrainerHookBase):
         self.pending = {"frames": frames, "episodes": self.recorder.episodes,
                         "due": frames + self.lag_frames, "state": state}
         self.worker.submit(state, self.starts, self.seed)
-        torch.set_num_threads(self.lent_threads)
 
     def take_pending(self) -> None:
         """Record the validation in flight (waiting for its rollout), if there is one; without
@@ -312,7 +305,6 @@ class GreedyEvaluator(TrainerHookBase):
             return
         if self.worker is not None and self.worker.busy:
             result = self.worker.result()
-            torch.set_num_threads(self.train_threads)
         else:
             policy = copy.deepcopy(self.policy)
             policy.load_state_dict(pending["state"])
