@@ -280,8 +280,7 @@ def test_idle_work_runs_between_validations_and_never_in_their_place():
     evaluator.__dict__.update(
         worker=StubWorker(), pending=None, rows=0, _idle_call=None, _idle_running=False,
         idle_result=None, policy=torch.nn.Linear(2, 1), recorder=SimpleNamespace(episodes=3),
-        lag_frames=0, starts=torch.zeros(2, 4), seed=0, last_frames=0,
-        train_threads=torch.get_num_threads())
+        lag_frames=0, starts=torch.zeros(2, 4), seed=0, last_frames=0)
     evaluator.when_idle(lambda a, b: a + b, 2, 3)
     evaluator._start_idle()
     assert evaluator.worker.requests == []  # no validation recorded yet

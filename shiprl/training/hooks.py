@@ -196,7 +196,6 @@ class GreedyEvaluator(TrainerHookBase):
         self.save_policy = save_policy
         self.lag_frames = lag_frames
         self.worker = None  # set by start_worker (eval.background)
-        self.train_threads = torch.get_num_threads()  # training's (summary.json)
         # the validation whose rollout runs in the worker: frames, episodes, due, weights
         self.pending: dict | None = None
         # work for the worker between validations (when_idle) and its result
@@ -251,7 +250,6 @@ class GreedyEvaluator(TrainerHookBase):
         batches every time."""
         from shiprl.training.background import RolloutWorker
 
-        self.train_threads = torch.get_num_threads()
         if self.worker is None:
             self.worker = RolloutWorker(self.policy, self.params, self.reward, self.device,
                                         threads=1, lend_core=lend_core)

@@ -56,10 +56,14 @@ def concurrent_jobs(cores: int | None = None) -> int:
     return max(1, n_jobs)
 
 
+def _is_auto(spec) -> bool:
+    return isinstance(spec, str) and spec.strip().lower() == "auto"
+
+
 def resolve_threads(spec) -> int:
     """The thread count of ``threads=spec``; a ValueError naming the value and what is allowed
     for anything but ``auto`` or an integer >= 1."""
-    if isinstance(spec, str) and spec.strip().lower() == "auto":
+    if _is_auto(spec):
         cores = usable_cores()
         threads = max(1, cores // concurrent_jobs(cores))
         omp = os.environ.get("OMP_NUM_THREADS", "").strip()
@@ -75,6 +79,4 @@ def cpus_per_job(spec) -> int:
     """The CPUs a cluster launcher reserves for one job (``${cpus_per_job:${threads}}`` in
     the SLURM and Ray launcher configs): the threads when given, one for ``auto``, which then
     trains on what the job was given (its affinity, or Ray's ``OMP_NUM_THREADS``)."""
-    if isinstance(spec, str) and spec.strip().lower() == "auto":
-        return 1
-    return resolve_threads(spec)
+    return 1 if _is_auto(spec) else resolve_threads(spec)

@@ -391,7 +391,7 @@ def train(cfg: DictConfig, run_dir: str | Path, graph: TrainingGraph) -> dict:
     resumed), then write the run's outputs."""
     stopped = graph.evaluator.stop_reason is not None  # an early-stopped run being resumed
     if background_validation(cfg, graph.learner.device):
-        graph.evaluator.start_worker(lend_core=usable_cores() < torch.get_num_threads() + 1)
+        graph.evaluator.start_worker(lend_core=torch.get_num_threads() >= usable_cores())
         if cfg.trainer.figures:  # their policy-free part, while the worker waits
             graph.evaluator.when_idle(figure_baselines, Path(run_dir))
     try:
@@ -478,7 +478,7 @@ def finish(cfg: DictConfig, run_dir: Path, graph: TrainingGraph) -> dict:
         "frames": frames,
         "optim_steps": trainer._optim_count,
         "wall_time_s": graph.clock.elapsed(),
-        "threads": evaluator.train_threads,  # training's torch threads (threads=auto resolved)
+        "threads": resolve_threads(cfg.threads),  # training's torch threads (auto resolved)
         "device": str(graph.learner.device),
         "provenance": provenance(),  # versions and processor: a seed's run differs across them
     }
