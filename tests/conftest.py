@@ -70,3 +70,11 @@ def assert_states_close():
     """``assert_states_close(actual, expected)``: positions to 1e-4 m, theta (wrap-aware) and
     theta_dot to 1e-6; ``pos_tol`` / ``angle_tol`` keywords override."""
     return _check_states
+
+
+def pytest_collection_modifyitems(config, items):
+    """The slow learning tests first. pytest-xdist's worksteal hands each worker a share of
+    the collected order and lets an idle worker take over the other's waiting tests, so runs
+    of minutes started last would leave one worker alone at the end of ``make test``; started
+    first, the short tests fill the other worker around them."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable: file order kept

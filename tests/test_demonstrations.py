@@ -95,7 +95,10 @@ def test_a_demonstrated_run_resumed_midway_is_the_uninterrupted_run(tmp_path):
     does not demonstrate again)."""
     from tests.test_train_cli import shiprl, train, without_wall_time
 
-    demo = ("demonstrations.episodes=3", "env.params.max_steps=3000")
+    # long enough episodes for the pursuit to pass; one validation start, two validations and
+    # one test start, since every untrained episode lasts the 3000 steps
+    demo = ("demonstrations.episodes=1", "env.params.max_steps=3000", "eval.every_frames=512",
+            "eval.validation_starts=1", "eval.test_starts=1")
     whole = train(tmp_path, "whole", *demo, "collector.total_frames=1024")
     resumed = train(tmp_path, "resumed", *demo)  # TINY's 512 frames
     result = shiprl(str(resumed), "collector.total_frames=1024", cwd=tmp_path,

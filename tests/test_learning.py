@@ -1,5 +1,10 @@
 """Learning quality: with a fixed seed and the default settings, the fixed-start policy of each
-learner passes the gate, and does so within the paper's 100 training episodes. Minutes each."""
+learner passes the gate, and does so within the paper's 100 training episodes. Minutes each.
+
+The validations run in the training process (``eval.background=false``): the same rows and
+the same selected policy as the default's second process (tests/test_background.py), without
+that process's start-up and the three batches trained after the validated pass while its
+result is awaited."""
 
 from __future__ import annotations
 
@@ -21,7 +26,8 @@ def test_fixed_start_policy_passes_the_gate(tmp_path, algo):
     run_dir = tmp_path / algo
     result = run_module("shiprl", f"algo={algo}", "init=fixed", f"seed={SEEDS[algo]}",
                         "trainer.progress_bar=false", "trainer.figures=false",
-                        f"hydra.run.dir={run_dir}", cwd=tmp_path, timeout=1800)
+                        "eval.background=false", f"hydra.run.dir={run_dir}", cwd=tmp_path,
+                        timeout=1800)
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["success_rate"] == 1.0, summary  # the exported greedy policy passes

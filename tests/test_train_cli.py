@@ -403,6 +403,22 @@ def test_validation_and_test_starts_are_disjoint():
     assert not bool((validation[:, None, :] == test[None, :, :]).all(-1).any())
 
 
+@pytest.mark.parametrize("overrides, label", [
+    (["init=fixed"], "fixed"),
+    (["init=random", "eval.test_starts=1"], "1 random (seed 12345)"),
+    (["init=fixed", "task=current", "eval.test_starts=3"], "3 fixed-start (seed 12345)"),
+])
+def test_summary_names_the_test_starts_by_how_they_were_drawn(overrides, label):
+    """One random start is still a random start (seed named), not "fixed"; the fixed start
+    under a current is drawn once per test start, each with its own current."""
+    from shiprl.configs import compose_config
+    from shiprl.training.trainer import evaluation_label
+    from shiprl.validation import ship_params
+
+    cfg = compose_config(overrides)
+    assert evaluation_label(cfg, ship_params(cfg), "test") == label
+
+
 def test_select_best_false_exports_the_last_policy(tmp_path):
     run_dir = train(tmp_path, "run", "algo=naf", *SELECTION, "trainer.select_best=false")
     states = torch.rand(256, 4) * torch.tensor([1000.0, 1000.0, 6.28, 0.5]) - torch.tensor(
@@ -538,16 +554,17 @@ def test_a_bug_while_building_keeps_its_traceback_and_the_run_folder(tmp_path):
     assert run_dir.is_dir()
 
 
-@pytest.mark.parametrize("schedule", [
-    [], ["trainer.lr_schedule=linear", "trainer.lr_end_fraction=0.1"]], ids=["constant", "linear"])
-def test_a_killed_and_resumed_run_is_the_uninterrupted_run(tmp_path, schedule):
+def test_a_killed_and_resumed_run_is_the_uninterrupted_run(tmp_path):
     """SIGKILL after the first checkpoint, resume: the metrics and the final policy are those
-    of the same run left alone (wall times aside), with the learning rates' schedule too."""
+    of the same run left alone (wall times aside), with the learning rates' schedule too (the
+    linear schedule: its rates change every batch, so a resume that restored them wrongly, or
+    restored the constant schedule's, would train another run)."""
     import signal
     import time
 
     config = [*TINY, "collector.total_frames=2048", "trainer.checkpoint_every_frames=512",
-              "trainer.updates_per_frame=1", "algo=td3", "trainer.figures=false", *schedule]
+              "trainer.updates_per_frame=1", "algo=td3", "trainer.figures=false",
+              "trainer.lr_schedule=linear", "trainer.lr_end_fraction=0.1"]
     whole = tmp_path / "whole"
     assert shiprl(*config, f"hydra.run.dir={whole}", cwd=tmp_path).returncode == 0
     killed = tmp_path / "killed"

@@ -191,7 +191,7 @@ def evaluation_seed(cfg: DictConfig, split: str) -> int:
 def evaluation_label(cfg: DictConfig, params: ShipParams, split: str) -> str:
     """How summary.json names a split's starts."""
     starts = evaluation_starts(cfg, params, split)
-    if len(starts) == 1:
+    if cfg.env.init == "fixed" and len(starts) == 1:
         return "fixed"
     what = "fixed-start" if cfg.env.init == "fixed" else "random"
     return f"{len(starts)} {what} (seed {evaluation_seed(cfg, split)})"
