@@ -73,8 +73,9 @@ def assert_states_close():
 
 
 def pytest_collection_modifyitems(config, items):
-    """The slow learning tests first. pytest-xdist's worksteal hands each worker a share of
-    the collected order and lets an idle worker take over the other's waiting tests, so runs
-    of minutes started last would leave one worker alone at the end of ``make test``; started
-    first, the short tests fill the other worker around them."""
+    """The tests marked slow (the learning tests and the compiling ones) first.
+    pytest-xdist's worksteal hands each worker a share of the collected order and lets an
+    idle worker take over the other's waiting tests, so runs of minutes started last would
+    leave one worker alone at the end of ``make test``; started first, the short tests fill
+    the other worker around them."""
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable: file order kept

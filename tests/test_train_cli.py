@@ -407,6 +407,7 @@ def test_validation_and_test_starts_are_disjoint():
     (["init=fixed"], "fixed"),
     (["init=random", "eval.test_starts=1"], "1 random (seed 12345)"),
     (["init=fixed", "task=current", "eval.test_starts=3"], "3 fixed-start (seed 12345)"),
+    (["init=fixed", "task=current", "eval.test_starts=1"], "1 fixed-start (seed 12345)"),
 ])
 def test_summary_names_the_test_starts_by_how_they_were_drawn(overrides, label):
     """One random start is still a random start (seed named), not "fixed"; the fixed start

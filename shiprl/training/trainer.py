@@ -164,6 +164,13 @@ def make_logger(cfg: DictConfig, run_dir: Path):
     return instantiate(cfg.logger, **kwargs)
 
 
+def only_the_fixed_start(cfg: DictConfig, params: ShipParams) -> bool:
+    """Whether every evaluation is the one fixed start: init=fixed with nothing drawn per
+    episode (no current, no random course)."""
+    varies = params.has_current or params.course.name == "random"
+    return cfg.env.init == "fixed" and not varies
+
+
 def evaluation_starts(cfg: DictConfig, params: ShipParams, split: str) -> torch.Tensor:
     """The start states of ``split``: "validation" (periodic evaluation, model selection,
     early stopping) or "test" (summary.json), each drawn with its own seed (with a current,
@@ -172,8 +179,7 @@ def evaluation_starts(cfg: DictConfig, params: ShipParams, split: str) -> torch.
     start ``{split}_starts`` times, each with its own draw."""
     if split not in ("validation", "test"):
         raise ValueError(f"split={split!r} is invalid: expected 'validation' or 'test'")
-    varies = params.has_current or params.course.name == "random"
-    if cfg.env.init == "fixed" and not varies:
+    if only_the_fixed_start(cfg, params):
         return sample_starts(1, "fixed", params, None)
     count, seed = cfg.eval[f"{split}_starts"], cfg.eval[f"{split}_seed"]
     generator = torch.Generator().manual_seed(seed)
@@ -190,11 +196,10 @@ def evaluation_seed(cfg: DictConfig, split: str) -> int:
 
 def evaluation_label(cfg: DictConfig, params: ShipParams, split: str) -> str:
     """How summary.json names a split's starts."""
-    starts = evaluation_starts(cfg, params, split)
-    if cfg.env.init == "fixed" and len(starts) == 1:
+    if only_the_fixed_start(cfg, params):
         return "fixed"
     what = "fixed-start" if cfg.env.init == "fixed" else "random"
-    return f"{len(starts)} {what} (seed {evaluation_seed(cfg, split)})"
+    return f"{cfg.eval[f'{split}_starts']} {what} (seed {evaluation_seed(cfg, split)})"
 
 
 def export_weights(greedy, state: dict, params: ShipParams, path: Path) -> Path:
