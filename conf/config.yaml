@@ -104,6 +104,7 @@ trainer:
   select_best: true          # policy.pt = the best validated policy (false: the last one); policy_last.pt is always the last
   lr_schedule: constant      # learning rates over training: constant | linear (SB3's linear schedule, on frames: from algo.*_lr down to lr_end_fraction of them at collector.total_frames; validated lower for NAF and SAC, docs/training.md)
   lr_end_fraction: 0.0       # linear: the fraction of the configured rates reached at collector.total_frames, in [0, 1]
+  policy_average: 0.0        # decay of an exponential moving average of the greedy policy's weights, updated every optimisation step; validated, selected and exported instead of the online policy (0: off; e.g. 0.999 averages over about 1000 updates; docs/training.md)
   early_stop:                # stop training early, judged on the periodic validation (null = off)
     target_success: 0.97     # stop once validation success reaches this (init=fixed: 1.0, the start passes)
     patience: null           # stop after this many validations without a better policy

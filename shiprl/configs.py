@@ -206,6 +206,7 @@ class TrainerConfig:
     select_best: bool = True
     lr_schedule: str = "constant"
     lr_end_fraction: float = 0.0
+    policy_average: float = 0.0
     early_stop: EarlyStopConfig = field(default_factory=EarlyStopConfig)
 
 

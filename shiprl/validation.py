@@ -203,6 +203,10 @@ def validate_config(cfg: DictConfig) -> None:
     end = cfg.trainer.get("lr_end_fraction", 0.0)
     _check(isinstance(end, int | float) and not isinstance(end, bool) and 0 <= end <= 1,
            "trainer.lr_end_fraction", end, "a number in [0, 1]")
+    average = cfg.trainer.get("policy_average", 0.0)
+    _check(isinstance(average, int | float) and not isinstance(average, bool)
+           and 0 <= average < 1, "trainer.policy_average", average,
+           "a decay in [0, 1) (0: off, the online policy is validated and exported)")
     stop = cfg.trainer.early_stop
     if stop.target_success is not None:
         _check(0 < stop.target_success <= 1, "trainer.early_stop.target_success",

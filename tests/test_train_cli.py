@@ -200,6 +200,9 @@ BAD_VALUES = [
      "constant, linear"),
     ("trainer.lr_schedule=linear trainer.lr_end_fraction=1.5",
      "trainer.lr_end_fraction=1.5 is invalid"),
+    ("trainer.policy_average=1", "trainer.policy_average=1.0 is invalid: expected a decay in "
+     "[0, 1)"),
+    ("trainer.policy_average=-0.5", "trainer.policy_average=-0.5 is invalid"),
     ("demonstrations.episodes=-1", "demonstrations.episodes=-1 is invalid"),
     ("demonstrations.starts=corner", "demonstrations.starts='corner' is invalid"),
     ("demonstrations.episodes=4 demonstrations.seed=12345",

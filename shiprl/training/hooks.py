@@ -464,6 +464,49 @@ class LearningRateSchedule(StatelessHook):
         self.trainer._log(lr_factor=factor)
 
 
+class PolicyAverage(TrainerHookBase):
+    """An exponential moving average of the greedy policy's weights, updated after every
+    optimisation step: ``average = decay * average + (1 - decay) * weights``
+    (:class:`torch.optim.swa_utils.AveragedModel` with its EMA rule; the first update copies
+    the weights). With ``trainer.policy_average`` set, the average, not the online policy, is
+    what the periodic validation rolls, the selection keeps and ``policy.pt`` and
+    ``policy_last.pt`` export; the collector still explores with the online policy, and the
+    loss never reads the average.
+
+    Why: an off-policy learner's greedy policy moves with every update, and a validation
+    every few thousand updates samples it wherever the last steps left it (DDPG's and SAC's
+    late collapses, README "Results"). Averaging the weights over the last ``1 / (1 - decay)``
+    updates is Polyak averaging of the iterates, the smoothing the target networks already
+    apply to the learner's own targets. The average is checkpointed, so a resumed run
+    validates the same policies as an uninterrupted one."""
+
+    def __init__(self, policy: torch.nn.Module, decay: float):
+        from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+        self.policy, self.decay = policy, float(decay)
+        self.averaged = AveragedModel(policy, multi_avg_fn=get_ema_multi_avg_fn(self.decay))
+        self.averaged.requires_grad_(False)
+
+    @property
+    def module(self) -> torch.nn.Module:
+        """The averaged policy, a module of the policy's own class (what is validated)."""
+        return self.averaged.module
+
+    def register(self, trainer: Trainer, name: str = "policy_average") -> None:
+        trainer.register_op("post_optim", self)
+        trainer.register_module(name, self)
+
+    @torch.no_grad()
+    def __call__(self) -> None:
+        self.averaged.update_parameters(self.policy)
+
+    def state_dict(self) -> dict:
+        return {k: v.detach().clone() for k, v in self.averaged.state_dict().items()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.averaged.load_state_dict(state)
+
+
 class RunClock(TrainerHookBase):
     """Wall time of the run, accumulated across resumes."""
 

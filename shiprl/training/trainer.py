@@ -45,6 +45,7 @@ from shiprl.training.hooks import (
     GreedyEvaluator,
     GuardedOptimizationStepper,
     LearningRateSchedule,
+    PolicyAverage,
     RandomStreams,
     RunClock,
     TargetUpdater,
@@ -304,7 +305,12 @@ def build(cfg: DictConfig, run_dir: Path, demonstrate: bool = True) -> TrainingG
     clock = RunClock()
     clock.register(trainer)
     stop = cfg.trainer.early_stop
-    greedy = greedy_policy(learner.greedy, prior_name(cfg.algo), params)
+    validated = learner.greedy  # the online weights, or their average (trainer.policy_average)
+    if cfg.trainer.get("policy_average", 0.0):
+        averager = PolicyAverage(learner.greedy, cfg.trainer.policy_average)
+        averager.register(trainer)
+        validated = averager.module
+    greedy = greedy_policy(validated, prior_name(cfg.algo), params)
     evaluator = GreedyEvaluator(
         greedy, evaluation_starts(cfg, params, "validation"), params, reward,
         run_dir, cfg.eval.every_frames, recorder, clock, target=cfg.eval.target_success,
