@@ -93,3 +93,15 @@ def test_a_resumed_run_averages_as_the_uninterrupted_one(tmp_path):
     assert without_wall_time(part) == without_wall_time(whole)
     torch.testing.assert_close(_actions(part, "policy_last.pt"), _actions(whole, "policy_last.pt"),
                                rtol=0, atol=0)
+
+
+def test_a_resume_that_changes_the_average_is_refused_in_one_line(tmp_path):
+    run_dir = train(tmp_path, "run", "algo=ddpg", "collector.total_frames=256")
+    before = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    result = shiprl(str(run_dir), "collector.total_frames=512", "trainer.policy_average=0.9",
+                    cwd=tmp_path, module="shiprl.resume")
+    assert result.returncode != 0
+    assert ("trainer.policy_average=0.9 is invalid for a resume: expected the run's own 0.0"
+            in result.stderr)
+    assert "Traceback" not in result.stderr
+    assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == before

@@ -49,6 +49,14 @@ def load_run_config(run_dir: Path, overrides: list[str]):
             and not any(item.startswith(floor + "=") for item in overrides)):
         # a run written before the patience had a floor counted it from the first validation
         OmegaConf.update(cfg, floor, None)
+    average = "trainer.policy_average"
+    saved_average = OmegaConf.select(saved, average, default=0.0)
+    if OmegaConf.select(cfg, average) != saved_average:
+        raise ConfigError(
+            f"{average}={OmegaConf.select(cfg, average)} is invalid for a resume: expected the "
+            f"run's own {saved_average} (an average of the weights already trained cannot be "
+            "made afresh)"
+        )
     return cfg
 
 
