@@ -9,6 +9,7 @@ from torch import nn
 from shiprl.training.hooks import PolicyAverage
 from tests.test_train_cli import (
     SELECTION,
+    assert_same_result,
     best_row,
     read_rows,
     shiprl,
@@ -76,11 +77,8 @@ def test_a_run_trains_the_same_and_validates_and_exports_the_average(tmp_path):
     # what was validated is what was exported: the rows are the exported policies' results
     rows = read_rows(averaged / "evaluations.csv")
     assert without_wall_time(averaged) != without_wall_time(online)
-    for name, row in (("policy.pt", best_row(rows)), ("policy_last.pt", rows[-1])):
-        success, steps = validation_results(averaged, name)
-        assert success == float(row["success_rate"])
-        assert (steps != steps and row["mean_steps_to_gate"] == "nan") or abs(
-            steps - float(row["mean_steps_to_gate"])) < 1e-6
+    assert_same_result(validation_results(averaged, "policy.pt"), best_row(rows))
+    assert_same_result(validation_results(averaged, "policy_last.pt"), rows[-1])
 
 
 def test_a_resumed_run_averages_as_the_uninterrupted_one(tmp_path):

@@ -483,8 +483,8 @@ class PolicyAverage(TrainerHookBase):
     def __init__(self, policy: torch.nn.Module, decay: float):
         from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
-        self.policy, self.decay = policy, float(decay)
-        self.averaged = AveragedModel(policy, multi_avg_fn=get_ema_multi_avg_fn(self.decay))
+        self.policy = policy
+        self.averaged = AveragedModel(policy, multi_avg_fn=get_ema_multi_avg_fn(float(decay)))
         self.averaged.requires_grad_(False)
 
     @property

@@ -50,13 +50,11 @@ def load_run_config(run_dir: Path, overrides: list[str]):
         # a run written before the patience had a floor counted it from the first validation
         OmegaConf.update(cfg, floor, None)
     average = "trainer.policy_average"
-    saved_average = OmegaConf.select(saved, average, default=0.0)
-    if OmegaConf.select(cfg, average) != saved_average:
-        raise ConfigError(
-            f"{average}={OmegaConf.select(cfg, average)} is invalid for a resume: expected the "
-            f"run's own {saved_average} (an average of the weights already trained cannot be "
-            "made afresh)"
-        )
+    asked, own = OmegaConf.select(cfg, average), OmegaConf.select(saved, average, default=0.0)
+    if asked != own:
+        raise ConfigError(f"{average}={asked} is invalid for a resume: expected the run's own "
+                          f"{own} (an average of the weights already trained cannot be made "
+                          "afresh)")
     return cfg
 
 
