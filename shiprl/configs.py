@@ -92,6 +92,7 @@ class CollectorConfig:
     frames_per_batch: int = 1024
     total_frames: int = 163_840
     init_random_frames: int = 10_240
+    n_steps: int = 1
 
 
 @dataclass

@@ -213,6 +213,9 @@ BAD_VALUES = [
      "env.course.name='slalom'"),
     ("demonstrations.episodes=4 algo.prior=pursuit", "demonstrations.episodes=4 is invalid "
      "with algo.prior='pursuit'"),
+    ("collector.n_steps=0", "collector.n_steps=0 is invalid: expected an integer in [1, the "
+     "steps per batch = collector.frames_per_batch / ships = 32]"),
+    ("collector.n_steps=33", "collector.n_steps=33 is invalid"),
 ]
 
 

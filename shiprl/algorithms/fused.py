@@ -57,6 +57,7 @@ from shiprl.models import (
     value_within_bound,
 )
 from shiprl.objectives.saturation import saturation_penalty
+from shiprl.training.n_step import discount
 
 __all__ = ["PREACTIVATION", "FusedDDPGLosses", "FusedNAFLosses", "FusedSACLosses",
            "FusedTD3Losses", "fused_ddpg_losses", "fused_naf_losses", "fused_sac_losses",
@@ -152,7 +153,8 @@ class FusedDDPGLosses:
             next_actor, next_critic = self._features(batch.get(("next", "observation")))
             next_q = _critic(next_critic, _actor(next_actor, self.target_actor, m),
                              self.target_critic, m)
-            target = (reward + self.gamma * (~terminated).to(reward.dtype) * next_q).squeeze(-1)
+            target = (reward + discount(batch, self.gamma) * (~terminated).to(reward.dtype)
+                      * next_q).squeeze(-1)
         w2, w3, b3 = self.critic[2], self.critic[4], self.critic[5]
         # Q(s, a) as the critic computes it; Q(s, mu(s)) shares its second layer's state part
         pre_second = _critic_pre_second(f_critic, action, self.critic, m)
@@ -256,8 +258,9 @@ class FusedTD3Losses(FusedDDPGLosses):
                 self.min_action, self.max_action)
             next_q = _twin_critic(next_critic, next_action, self.target_critic, m)
             next_value = next_q.squeeze(-1).min(0)[0]
+            gamma = discount(batch, self.gamma, flat=True)
             target = (reward.squeeze(-1)
-                      + self.gamma * (~terminated.squeeze(-1)).to(reward.dtype) * next_value)
+                      + gamma * (~terminated.squeeze(-1)).to(reward.dtype) * next_value)
         pred, q_at = _twin_critic_shared(f_critic, action, self.critic, m)
         loss_qvalue = (pred - target).pow(2).sum(0).mean()
         q_mu = q_at(mu)
@@ -326,8 +329,9 @@ class FusedSACLosses(FusedDDPGLosses):
             next_action, next_log_prob, _ = self._sample(next_actor)
             next_q = _twin_critic(next_critic, next_action, self.target_critic, m).squeeze(-1)
             next_value = (next_q - alpha * next_log_prob).min(0)[0]
+            gamma = discount(batch, self.gamma, flat=True)
             target = (reward.squeeze(-1)
-                      + self.gamma * (~terminated.squeeze(-1)).to(reward.dtype) * next_value)
+                      + gamma * (~terminated.squeeze(-1)).to(reward.dtype) * next_value)
         f_actor, f_critic = self._features(state)
         pred, q_at = _twin_critic_shared(f_critic, action, self.critic, m)
         loss_qvalue = (pred - target).pow(2).sum(0).mean()
@@ -419,7 +423,8 @@ class FusedNAFLosses:
             if self.net.mu_squash == "clip":  # V' at the best action within the bound
                 next_value = self._clipped_value(next_h, self.target, next_value)
             not_terminated = (~terminated).int()
-            target = (reward + self.gamma * not_terminated * next_value).squeeze(-1)
+            gamma = discount(batch, self.gamma)
+            target = (reward + gamma * not_terminated * next_value).squeeze(-1)
         h = self._body(state, self.params)
         # the heads in NAFNetwork.raw_heads' order: the gradients reaching h are summed in
         # the same order, so they match bit for bit

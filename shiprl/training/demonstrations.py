@@ -27,6 +27,7 @@ from shiprl.envs.rewards import RewardParams
 from shiprl.envs.ship_env import ShipSteeringEnv, sample_edge_starts
 from shiprl.envs.task import sample_currents
 from shiprl.evaluation.baselines import PursuitController
+from shiprl.training.n_step import STEPS_KEY
 
 DEMONSTRATION_STARTS = ("edge", "random")
 
@@ -135,5 +136,8 @@ def add_demonstrations(cfg, params: ShipParams, reward: RewardParams, replay_buf
                                   cfg.env.edge_starts.width, demo.seed)
     transitions = demonstrations(starts, params, reward)
     if transitions.numel():
-        replay_buffer.extend(transitions.select(*keys, strict=False).to(device))
+        stored = transitions.select(*keys, strict=False)
+        if STEPS_KEY in keys:  # n-step returns: a demonstrated transition is one step
+            stored.set(STEPS_KEY, torch.ones(*stored.batch_size, 1, dtype=torch.int64))
+        replay_buffer.extend(stored.to(device))
     return transitions.numel()

@@ -50,6 +50,7 @@ from shiprl.training.hooks import (
     RunClock,
     TargetUpdater,
 )
+from shiprl.training.n_step import STEPS_KEY, n_step_transitions
 from shiprl.training.replay import uniform_sampler
 from shiprl.training.residual import PriorAction, greedy_policy, make_prior, prior_name
 from shiprl.training.threads import resolve_threads, usable_cores
@@ -117,11 +118,19 @@ def make_replay_buffer(cfg: DictConfig, device: torch.device | str = "cpu"):
     return instantiate(OmegaConf.merge(cfg.replay_buffer, {"storage": {"device": str(device)}}))
 
 
-def replay_transitions(batch, keys=None):
+def replay_transitions(batch, keys=None, n_steps: int = 1, gamma: float = 0.99):
     """A collected batch as the replay buffer stores it: flat transitions (ships x time),
-    only the entries of ``keys`` (None: all of them)."""
-    stored = batch if keys is None else batch.select(*keys, strict=False)
+    ``n_steps``-step ones (:mod:`shiprl.training.n_step`), only the entries of ``keys``
+    (None: all of them)."""
+    stored = n_step_transitions(batch, n_steps, gamma)
+    stored = stored if keys is None else stored.select(*keys, strict=False)
     return stored.reshape(-1)
+
+
+def replay_keys(learner: Algorithm, n_steps: int) -> list:
+    """What the replay buffer stores: the loss's entries, and the n-step count if any."""
+    keys = list(learner.loss.in_keys)
+    return keys + [STEPS_KEY] if n_steps > 1 else keys
 
 
 class FlatReplayBufferTrainer(ReplayBufferTrainer):
@@ -135,9 +144,11 @@ class FlatReplayBufferTrainer(ReplayBufferTrainer):
     A uniform buffer is sampled by :class:`shiprl.training.replay.UniformSampler`: TorchRL's
     batch from the same draw, without its bookkeeping (a third of the time per sample)."""
 
-    def __init__(self, replay_buffer, batch_size: int, keys=None):
+    def __init__(self, replay_buffer, batch_size: int, keys=None, n_steps: int = 1,
+                 gamma: float = 0.99):
         super().__init__(replay_buffer, batch_size=batch_size)
         self.keys = None if keys is None else list(keys)
+        self.n_steps, self.gamma = n_steps, gamma
         plain = not getattr(self, "iterate", False) and getattr(self, "device", None) is None
         self.uniform = uniform_sampler(replay_buffer) if plain else None
 
@@ -147,7 +158,8 @@ class FlatReplayBufferTrainer(ReplayBufferTrainer):
         return self.uniform.sample(self.batch_size)
 
     def extend(self, batch):
-        self.replay_buffer.extend(replay_transitions(batch, self.keys))
+        self.replay_buffer.extend(replay_transitions(batch, self.keys, self.n_steps,
+                                                     self.gamma))
         return batch
 
     def register(self, trainer: Trainer, name: str = "replay_buffer") -> None:
@@ -287,10 +299,13 @@ def build(cfg: DictConfig, run_dir: Path, demonstrate: bool = True) -> TrainingG
     ActionCheck(params).register(trainer)  # first: no hook sees a batch it refuses
     recorder = EpisodeRecorder(run_dir, stride=cfg.trainer.trajectory_stride)
     recorder.register(trainer)  # before the replay buffer hook: it reads the raw batch
+    n_steps = cfg.collector.get("n_steps", 1)
+    stored = replay_keys(learner, n_steps)
     FlatReplayBufferTrainer(replay_buffer, batch_size=cfg.replay_buffer.batch_size,
-                            keys=learner.loss.in_keys).register(trainer)
+                            keys=stored, n_steps=n_steps, gamma=cfg.algo.gamma
+                            ).register(trainer)
     demonstrated = demonstrate and add_demonstrations(cfg, params, reward, replay_buffer,
-                                                      learner.loss.in_keys, device)
+                                                      stored, device)
     if demonstrated:
         log.info("replay buffer: %d demonstrated transitions (the passing episodes from %d "
                  "starts)", demonstrated, cfg.demonstrations.episodes)
