@@ -150,11 +150,9 @@ def validate_config(cfg: DictConfig) -> None:
            cfg.collector.total_frames, f"an integer >= collector.frames_per_batch = {fpb}")
     _check(cfg.collector.init_random_frames >= 0, "collector.init_random_frames",
            cfg.collector.init_random_frames, "an integer >= 0")
-    n_steps, steps_per_batch = cfg.collector.get("n_steps", 1), fpb // ships
-    _check(isinstance(n_steps, int) and not isinstance(n_steps, bool)
-           and 1 <= n_steps <= steps_per_batch, "collector.n_steps", n_steps,
-           f"an integer in [1, the steps per batch = collector.frames_per_batch / ships = "
-           f"{steps_per_batch}]")
+    n_steps = cfg.collector.get("n_steps", 1)
+    _check(isinstance(n_steps, int) and not isinstance(n_steps, bool) and n_steps >= 1,
+           "collector.n_steps", n_steps, "an integer >= 1 (1: one-step TD(0) targets)")
     capacity = cfg.replay_buffer.storage.max_size
     _check(isinstance(capacity, int) and capacity >= 1, "replay_buffer.storage.max_size",
            capacity, "an integer >= 1")

@@ -213,9 +213,7 @@ BAD_VALUES = [
      "env.course.name='slalom'"),
     ("demonstrations.episodes=4 algo.prior=pursuit", "demonstrations.episodes=4 is invalid "
      "with algo.prior='pursuit'"),
-    ("collector.n_steps=0", "collector.n_steps=0 is invalid: expected an integer in [1, the "
-     "steps per batch = collector.frames_per_batch / ships = 32]"),
-    ("collector.n_steps=33", "collector.n_steps=33 is invalid"),
+    ("collector.n_steps=0", "collector.n_steps=0 is invalid: expected an integer >= 1"),
 ]
 
 
@@ -334,10 +332,12 @@ def test_the_replay_buffer_stores_only_what_the_loss_reads(tmp_path, algo):
     graph.trainer.train()
     storage = graph.trainer._modules["replay_buffer"].replay_buffer.storage
     keys = set(storage[:].keys(True, True))
-    # what TorchRL's losses (and NAFLoss) read from a replay batch, and the "index" that
-    # TorchRL's tensordict writer adds; none of the other keys the collector writes
+    # what TorchRL's losses (and NAFLoss) read from a replay batch, the n-step count of the
+    # gate's random-start default (collector.n_steps=5) and the "index" that TorchRL's
+    # tensordict writer adds; none of the other keys the collector writes
+    assert cfg.collector.n_steps == 5
     assert keys == {"observation", "action", ("next", "observation"), ("next", "reward"),
-                    ("next", "done"), ("next", "terminated"), "index"}
+                    ("next", "done"), ("next", "terminated"), "steps_to_next_obs", "index"}
     assert graph.trainer._optim_count == 2 * 32  # the updates ran on those batches
 
 
