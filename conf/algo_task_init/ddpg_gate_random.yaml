@@ -9,9 +9,3 @@
 env:
   reward:
     kind: progress           # distance gained to the gate's nearest point, in full-speed steps (conf/config.yaml, env.reward)
-# n-step returns: over seeds 0-4, 5-step returns validated better than one step for every
-# learner (mean best validation +0.12 to +0.16 points, the lowest seed no worse), every seed
-# reaching 97% validation; 8 steps broke three NAF seeds of five (docs/training.md, "n-step
-# returns"; chosen on validation, the test read after).
-collector:
-  n_steps: 5                 # 5-step returns (conf/config.yaml, collector.n_steps)

@@ -16,10 +16,5 @@ env:
 # same policy; seed 4 its 143,360-frame one, 0.972 as its 153,600-frame one), read off their
 # evaluations.csv (a seeded run is the same run until it stops). 20,480 fewer frames, about
 # 8% of a `make train` (docs/results.md, "Choosing the defaults", "The training budget").
-# n-step returns: over seeds 0-4, 5-step returns validated better than one step for every
-# learner (mean best validation +0.12 to +0.16 points, the lowest seed no worse), every seed
-# reaching 97% validation; 8 steps broke three NAF seeds of five (docs/training.md, "n-step
-# returns"; chosen on validation, the test read after).
 collector:
   total_frames: 143360       # most frames to train (140 batches; config.yaml's 163840 elsewhere)
-  n_steps: 5                 # 5-step returns (conf/config.yaml, collector.n_steps)
