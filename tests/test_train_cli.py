@@ -332,11 +332,13 @@ def test_the_replay_buffer_stores_only_what_the_loss_reads(tmp_path, algo):
     graph.trainer.train()
     storage = graph.trainer._modules["replay_buffer"].replay_buffer.storage
     keys = set(storage[:].keys(True, True))
-    # what TorchRL's losses (and NAFLoss) read from a replay batch, and the "index" that
-    # TorchRL's tensordict writer adds; none of the other keys the collector writes (with
-    # collector.n_steps > 1 also "steps_to_next_obs": tests/test_n_step.py)
+    # what TorchRL's losses (and NAFLoss) read from a replay batch, the n-step count where
+    # collector.n_steps > 1 (DDPG's default here: 5) and the "index" that TorchRL's
+    # tensordict writer adds; none of the other keys the collector writes
+    n_step = {"steps_to_next_obs"} if algo == "ddpg" else set()
+    assert cfg.collector.n_steps == (5 if algo == "ddpg" else 1)
     assert keys == {"observation", "action", ("next", "observation"), ("next", "reward"),
-                    ("next", "done"), ("next", "terminated"), "index"}
+                    ("next", "done"), ("next", "terminated"), "index"} | n_step
     assert graph.trainer._optim_count == 2 * 32  # the updates ran on those batches
 
 
