@@ -54,7 +54,7 @@ collector:
   frames_per_batch: 1024     # ship-steps collected between optimisation phases
   total_frames: 163840       # most frames (ship-steps) to train, 160 batches; early stopping may end sooner
   init_random_frames: 10240  # warm-up frames with uniform random actions (kept in the buffer)
-  n_steps: 1                 # n-step returns: each stored transition sums up to n rewards (fewer where its episode or the batch ends) and bootstraps from the observation that many steps on (shiprl/training/n_step.py); 1 = the paper's TD(0); 5 measured no better on validation over ten NAF seeds (docs/training.md, "n-step returns")
+  n_steps: 1                 # n-step returns: each stored transition sums up to n rewards (fewer where its episode or the batch ends) and bootstraps from the observation that many steps on (shiprl/training/n_step.py); 1 = the paper's TD(0); DDPG and TD3 on the gate from random starts: 5 (conf/algo_task_init/), NAF and SAC keep 1 (docs/training.md, "n-step returns")
 
 replay_buffer:               # TorchRL's TensorDictReplayBufferConfig
   batch_size: 256            # transitions per optimisation step

@@ -58,5 +58,5 @@ def discount(batch: TensorDictBase, gamma, flat: bool = False):
     steps = batch.get(STEPS_KEY, None)
     if steps is None:
         return gamma
-    steps = steps.to(torch.float32).reshape(-1) if flat else steps.to(torch.float32).reshape(-1, 1)
+    steps = steps.to(torch.float32).reshape((-1,) if flat else (-1, 1))
     return torch.as_tensor(gamma, dtype=torch.float32, device=steps.device) ** steps
