@@ -61,6 +61,15 @@ replay_buffer:               # TorchRL's TensorDictReplayBufferConfig
   storage:
     max_size: 1000000        # replay capacity in transitions (LazyTensorStorage)
 
+prioritized_replay:          # prioritised experience replay (Schaul et al. 2016, proportional; shiprl/training/prioritized.py)
+  alpha: 0.0                 # priority exponent: a transition is drawn with probability ~ (priority + eps)^alpha, its priority
+                             # the squared TD error the loss writes (SAC: its absolute value); 0 = uniform replay (off)
+  beta: 0.4                  # importance-sampling exponent at the first frame (0: no correction, 1: full) ...
+  beta_end: 1.0              # ... annealed linearly to this ...
+  annealing_frames: 163840   # ... over this many frames (the default run's length; a number, not the run's length,
+                             # so a resume that lengthens the run keeps the schedule of the uninterrupted run)
+  eps: 1.0e-6                # added to each priority, so no stored transition has probability 0
+
 optimizer:                   # TorchRL's AdamConfig; learning rates come from algo.*_lr / algo.lr
   eps: 1.0e-8                # Adam epsilon (torch's default; TorchRL's config defaults to 1e-4)
   fused: true                # torch's fused Adam kernel (measured faster than the default for-loop; docs/speed.md)

@@ -221,6 +221,17 @@ class DemonstrationsConfig:
 
 
 @dataclass
+class PrioritizedReplayConfig:
+    """Prioritised experience replay (:mod:`shiprl.training.prioritized`); alpha 0 = off."""
+
+    alpha: float = 0.0
+    beta: float = 0.4
+    beta_end: float = 1.0
+    annealing_frames: int = 163840
+    eps: float = 1.0e-6
+
+
+@dataclass
 class CompileConfig:
     """Mirror of :class:`shiprl.training.compile.CompileOptions`."""
 
@@ -242,6 +253,7 @@ class ShipRLConfig:
             storage=LazyTensorStorageConfig(max_size=1_000_000), batch_size=256
         )
     )
+    prioritized_replay: PrioritizedReplayConfig = field(default_factory=PrioritizedReplayConfig)
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)

@@ -159,6 +159,12 @@ def validate_config(cfg: DictConfig) -> None:
     batch = cfg.replay_buffer.batch_size
     _check(isinstance(batch, int) and 1 <= batch <= capacity, "replay_buffer.batch_size", batch,
            f"an integer in [1, replay_buffer.storage.max_size = {capacity}]")
+    per = cfg.prioritized_replay
+    _positive(cfg, "prioritized_replay.alpha", allow_zero=True)
+    for key in ("beta", "beta_end"):
+        _check(0 <= per[key] <= 1, f"prioritized_replay.{key}", per[key], "a number in [0, 1]")
+    _positive(cfg, "prioritized_replay.eps")
+    _positive(cfg, "prioritized_replay.annealing_frames")
     algo = cfg.algo
     _check(0 < algo.gamma < 1, "algo.gamma", algo.gamma, "a number in (0, 1)")
     _check(0 < algo.tau <= 1, "algo.tau", algo.tau, "a number in (0, 1]")

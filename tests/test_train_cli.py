@@ -214,6 +214,10 @@ BAD_VALUES = [
     ("demonstrations.episodes=4 algo.prior=pursuit", "demonstrations.episodes=4 is invalid "
      "with algo.prior='pursuit'"),
     ("collector.n_steps=0", "collector.n_steps=0 is invalid: expected an integer >= 1"),
+    ("prioritized_replay.alpha=-0.5", "prioritized_replay.alpha=-0.5 is invalid: expected a "
+     "finite number >= 0"),
+    ("prioritized_replay.alpha=0.6 prioritized_replay.beta=1.5",
+     "prioritized_replay.beta=1.5 is invalid: expected a number in [0, 1]"),
 ]
 
 

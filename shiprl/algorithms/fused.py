@@ -36,6 +36,11 @@ rounding (a test checks them bit for bit), so a NAF run is the run it was.
 
 The parameters are the loss module's own tensors (the optimiser's parameters and the soft
 update's targets), read once; nothing is copied.
+
+Under prioritised replay (a batch with ``"priority_weight"``) each loss term is the weighted
+mean TorchRL's losses take, and the new priorities are written into the batch under
+``"td_error"`` as TorchRL's losses write them (the squared TD error, the larger of the twin
+critics' for TD3; SAC: the larger absolute one); uniform batches are as before.
 """
 
 from __future__ import annotations
@@ -112,6 +117,25 @@ def _at_action(pre_second: torch.Tensor, action: torch.Tensor, new_action: torch
     return pre_second.detach() + ((new_action - action) / max_rate) * action_weight.detach()
 
 
+#: what a prioritised replay batch carries (the importance-sampling weights) and what the
+#: losses write back into it (the priorities), TorchRL's keys
+WEIGHT_KEY, PRIORITY_KEY = "priority_weight", "td_error"
+
+
+def _mean(values: torch.Tensor, weights: torch.Tensor | None) -> torch.Tensor:
+    """The mean over the batch, or under prioritised replay the weighted mean TorchRL's
+    losses take (``(values * weights).sum() / weights.sum()``)."""
+    if weights is None:
+        return values.mean()
+    return (values * weights).sum() / weights.sum()
+
+
+def _write_priority(batch: TensorDictBase, weights, priority: torch.Tensor) -> None:
+    """Under prioritised replay, the batch's new priorities, as TorchRL's losses write them."""
+    if weights is not None:
+        batch.set(PRIORITY_KEY, priority.detach())
+
+
 def _transitions(batch: TensorDictBase):
     """The replay batch's observation, action, reward and termination flag."""
     return (batch.get("observation"), batch.get("action"), batch.get(("next", "reward")),
@@ -156,17 +180,22 @@ class FusedDDPGLosses:
             target = (reward + discount(batch, self.gamma) * (~terminated).to(reward.dtype)
                       * next_q).squeeze(-1)
         w2, w3, b3 = self.critic[2], self.critic[4], self.critic[5]
+        weights = batch.get(WEIGHT_KEY, None)
         # Q(s, a) as the critic computes it; Q(s, mu(s)) shares its second layer's state part
         pre_second = _critic_pre_second(f_critic, action, self.critic, m)
         pred = F.linear(torch.relu(pre_second), w3, b3).squeeze(-1)
-        loss_value = F.mse_loss(pred, target)
+        if weights is None:
+            loss_value = F.mse_loss(pred, target)
+        else:
+            loss_value = _mean((pred - target).pow(2), weights)
         pre = _actor_preactivation(f_actor, self.actor)
         mu = m * torch.tanh(pre)
         h2_mu = torch.relu(_at_action(pre_second, action, mu, w2[:, -1], m))
-        loss_actor = -F.linear(h2_mu, w3.detach(), b3.detach()).mean()
+        loss_actor = -_mean(F.linear(h2_mu, w3.detach(), b3.detach()).squeeze(-1), weights)
         with torch.no_grad():
             pred_d = pred.detach()
             td_error = (pred_d - target).pow(2)
+        _write_priority(batch, weights, td_error)
         return TensorDict(
             {"loss_actor": loss_actor, "loss_value": loss_value, "pred_value": pred_d,
              "pred_value_max": pred_d.max(), "target_value": target,
@@ -233,8 +262,8 @@ def _twin_critic_shared(features: torch.Tensor, action: torch.Tensor, w: list[to
 class FusedTD3Losses(FusedDDPGLosses):
     """``losses(batch)`` -> the TensorDict ``TD3Loss`` returns (``loss_actor``,
     ``loss_qvalue``, ``state_action_value_actor``, ``next_state_value``, ``pred_value``,
-    ``target_value``; the replay priority ``TD3Loss`` writes into the batch is left out:
-    the replay is uniform). The target smoothing noise is drawn as ``TD3Loss`` draws
+    ``target_value``; under prioritised replay the priority ``TD3Loss`` writes into the batch
+    is written too). The target smoothing noise is drawn as ``TD3Loss`` draws
     it (one ``randn_like`` of the action), so a seeded step gives the same values."""
 
     critic_name = "qvalue_network"  # TD3Loss names its twin critics so
@@ -261,11 +290,14 @@ class FusedTD3Losses(FusedDDPGLosses):
             gamma = discount(batch, self.gamma, flat=True)
             target = (reward.squeeze(-1)
                       + gamma * (~terminated.squeeze(-1)).to(reward.dtype) * next_value)
+        weights = batch.get(WEIGHT_KEY, None)
         pred, q_at = _twin_critic_shared(f_critic, action, self.critic, m)
-        loss_qvalue = (pred - target).pow(2).sum(0).mean()
+        squared = (pred - target).pow(2)
+        loss_qvalue = _mean(squared.sum(0), weights)
         q_mu = q_at(mu)
-        loss_actor = -q_mu[0].mean()
+        loss_actor = -_mean(q_mu[0], weights)
         pred_d = pred.detach()
+        _write_priority(batch, weights, squared.detach().max(0)[0])
         return TensorDict(
             {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue,
              "state_action_value_actor": q_mu.detach(), "next_state_value": next_value,
@@ -288,11 +320,11 @@ def fused_td3_losses(loss, actor, critic, gamma: float) -> FusedTD3Losses | None
 
 class FusedSACLosses(FusedDDPGLosses):
     """``losses(batch)`` -> the TensorDict ``SACLoss`` returns (``loss_actor``,
-    ``loss_qvalue``, ``loss_alpha``, ``alpha``, ``entropy``; the replay priority is left out,
-    as for TD3). The actor is a :class:`shiprl.models.GaussianActor` under TanhNormal with
-    bounds +-max_rate; the next actions come from the current actor (SAC has no target
-    actor), the target is the smaller of the target critics minus alpha times the next
-    action's log probability."""
+    ``loss_qvalue``, ``loss_alpha``, ``alpha``, ``entropy``; under prioritised replay the
+    priority is written, as for TD3). The actor is a :class:`shiprl.models.GaussianActor`
+    under TanhNormal with bounds +-max_rate; the next actions come from the current actor
+    (SAC has no target actor), the target is the smaller of the target critics minus alpha
+    times the next action's log probability."""
 
     critic_name = "qvalue_network"
 
@@ -333,12 +365,15 @@ class FusedSACLosses(FusedDDPGLosses):
             target = (reward.squeeze(-1)
                       + gamma * (~terminated.squeeze(-1)).to(reward.dtype) * next_value)
         f_actor, f_critic = self._features(state)
+        weights = batch.get(WEIGHT_KEY, None)
         pred, q_at = _twin_critic_shared(f_critic, action, self.critic, m)
-        loss_qvalue = (pred - target).pow(2).sum(0).mean()
+        loss_qvalue = _mean((pred - target).pow(2).sum(0), weights)
         policy_action, log_prob, loc = self._sample(f_actor)
-        loss_actor = (alpha * log_prob - q_at(policy_action).min(0)[0]).mean()
+        loss_actor = _mean(alpha * log_prob - q_at(policy_action).min(0)[0], weights)
         log_prob = log_prob.detach()
-        loss_alpha = (-self.loss.log_alpha * (log_prob + self.loss.target_entropy)).mean()
+        loss_alpha = _mean(-self.loss.log_alpha * (log_prob + self.loss.target_entropy),
+                           weights)
+        _write_priority(batch, weights, (pred - target).detach().abs().max(0)[0])
         return TensorDict(
             {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue, "loss_alpha": loss_alpha,
              "alpha": alpha, "entropy": -log_prob.mean(), PREACTIVATION: loc},
@@ -374,8 +409,8 @@ def fused_sac_losses(loss, actor, critic, gamma: float) -> FusedSACLosses | None
 class FusedNAFLosses:
     """``losses(batch)`` -> the TensorDict ``NAFLoss`` returns (``loss_value``, with
     ``mu_bound`` also ``loss_mu_bound``, and the means ``pred_value``, ``target_value``,
-    ``state_value``, ``td_error``; the priority ``NAFLoss`` writes into the batch is left out:
-    the replay is uniform).
+    ``state_value``, ``td_error``; under prioritised replay the priority ``NAFLoss`` writes
+    into the batch is written too).
 
     Args:
         loss: the learner's ``NAFLoss`` (its parameters and targets are used in place).
@@ -437,8 +472,10 @@ class FusedNAFLosses:
         if self.net.mu_squash == "clip":
             value = value_within_bound(value, mu_preact, lower)
         pred = q.squeeze(-1)
-        loss = F.mse_loss(pred, target, reduction="none").mean()
+        weights = batch.get(WEIGHT_KEY, None)
+        loss = _mean(F.mse_loss(pred, target, reduction="none"), weights)
         td_error = (pred - target).detach().pow(2)
+        _write_priority(batch, weights, td_error)
         extra = {}
         if self.mu_bound is not None:
             extra["loss_mu_bound"] = saturation_penalty(mu_preact, self.mu_bound,

@@ -57,6 +57,8 @@ class NAFLoss(LossModule):
             state_value: where V(s) is written (also the estimator's value key).
             loc_preact: where the network writes mu's pre-activation (for ``mu_bound``).
             priority: where the squared TD error is written for prioritised replay.
+            priority_weight: the importance-sampling weights a prioritised replay batch
+                carries (input; the loss is their weighted mean, or sum).
             reward, done, terminated: read under ``"next"``.
         """
 
@@ -65,6 +67,7 @@ class NAFLoss(LossModule):
         state_value: NestedKey = "state_value"
         loc_preact: NestedKey = "loc_preact"
         priority: NestedKey = "td_error"
+        priority_weight: NestedKey = "priority_weight"
         reward: NestedKey = "reward"
         done: NestedKey = "done"
         terminated: NestedKey = "terminated"
@@ -157,8 +160,12 @@ class NAFLoss(LossModule):
             tensordict, target_params=target_params
         ).squeeze(-1).detach()
         loss = distance_loss(pred, target, loss_function=self.loss_function)
+        # prioritised replay's importance-sampling weights, reduced as TorchRL's losses do
+        weights = tensordict.get(self.tensor_keys.priority_weight, None)
+        if weights is not None:
+            loss = loss * weights
         if self.reduction == "mean":
-            loss = loss.mean()
+            loss = loss.mean() if weights is None else loss.sum() / weights.sum()
         elif self.reduction == "sum":
             loss = loss.sum()
         td_error = (pred - target).detach().pow(2)

@@ -581,13 +581,16 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
     trainer's optimiser): losses, backward, gradient norm (clipped with the trainer's
     ``clip_norm``), one host check of the loss and the norm, the optimiser step, and, when a
     ``target_update`` (TorchRL ``SoftUpdate``) is given, the soft update the algorithm asks
-    for, as one foreach operation (register no :class:`TargetUpdater` then).
+    for, as one foreach operation (register no :class:`TargetUpdater` then). The callables
+    of ``after_step`` then get the replay batch (prioritised replay stores its priorities;
+    TorchRL's trainer runs its ``post_loss`` ops only without a stepper).
     ``compile_cfg``: the ``compile`` options (:class:`shiprl.training.compile.CompileOptions`).
     """
 
     def __init__(self, algorithm, target_update=None, compile_cfg=None):
         super().__init__()
         self.algorithm, self.target_update = algorithm, target_update
+        self.after_step: list = []  # batch -> None after each applied step (priority updates)
         self.options = CompileOptions.from_config(compile_cfg)
         self._update = None
         self._optimizer = None
@@ -602,8 +605,11 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
         return self._update
 
     def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
-        return self.update_step(trainer).step(sub_batch, trainer._optim_count,
-                                              f"(frame {trainer.collected_frames})")
+        losses = self.update_step(trainer).step(sub_batch, trainer._optim_count,
+                                                f"(frame {trainer.collected_frames})")
+        for hook in self.after_step:  # the replay batch, with what the loss wrote into it
+            hook(sub_batch)
+        return losses
 
 
 class TargetUpdater(StatelessHook):

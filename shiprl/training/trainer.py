@@ -51,6 +51,7 @@ from shiprl.training.hooks import (
     TargetUpdater,
 )
 from shiprl.training.n_step import STEPS_KEY, n_step_transitions
+from shiprl.training.prioritized import PrioritizedSampler, beta_at, is_prioritized
 from shiprl.training.replay import uniform_sampler
 from shiprl.training.residual import PriorAction, greedy_policy, make_prior, prior_name
 from shiprl.training.threads import resolve_threads, usable_cores
@@ -114,8 +115,16 @@ def make_collector(cfg: DictConfig, env: EnvBase, policy,
 
 
 def make_replay_buffer(cfg: DictConfig, device: torch.device | str = "cpu"):
-    """TorchRL's replay buffer of ``replay_buffer``, its storage on the run's device."""
-    return instantiate(OmegaConf.merge(cfg.replay_buffer, {"storage": {"device": str(device)}}))
+    """TorchRL's replay buffer of ``replay_buffer``, its storage on the run's device; with
+    ``prioritized_replay.alpha > 0`` it samples by priority
+    (:class:`shiprl.training.prioritized.PrioritizedSampler`)."""
+    per = cfg.get("prioritized_replay")
+    kwargs = {}
+    if per is not None and per.alpha > 0:
+        kwargs["sampler"] = PrioritizedSampler(cfg.replay_buffer.storage.max_size, per.alpha,
+                                               per.beta, per.eps)
+    return instantiate(OmegaConf.merge(cfg.replay_buffer, {"storage": {"device": str(device)}}),
+                       **kwargs)
 
 
 def replay_transitions(batch, keys=None, n_steps: int = 1, gamma: float = 0.99):
@@ -133,6 +142,15 @@ def replay_keys(learner: Algorithm, n_steps: int) -> list:
     return keys + [STEPS_KEY] if n_steps > 1 else keys
 
 
+def beta_schedule(cfg: DictConfig):
+    """frames -> prioritised replay's importance-sampling exponent (None: uniform replay)."""
+    per = cfg.get("prioritized_replay")
+    if per is None or not per.alpha > 0:
+        return None
+    beta, end, frames_to_end = float(per.beta), float(per.beta_end), int(per.annealing_frames)
+    return lambda frames: beta_at(frames, beta, end, frames_to_end)
+
+
 class FlatReplayBufferTrainer(ReplayBufferTrainer):
     """Stores each collected batch as individual transitions (ships x time flattened),
     leaving the batch itself untouched for the other hooks.
@@ -142,15 +160,21 @@ class FlatReplayBufferTrainer(ReplayBufferTrainer):
     most of a millisecond per update (docs/speed.md). None stores everything.
 
     A uniform buffer is sampled by :class:`shiprl.training.replay.UniformSampler`: TorchRL's
-    batch from the same draw, without its bookkeeping (a third of the time per sample)."""
+    batch from the same draw, without its bookkeeping (a third of the time per sample).
+
+    A prioritised buffer is sampled by TorchRL; after each update the priorities the loss
+    wrote into the replay batch are stored, and ``beta_schedule(frames)`` (if given) sets
+    the sampler's importance-sampling exponent before each batch's updates."""
 
     def __init__(self, replay_buffer, batch_size: int, keys=None, n_steps: int = 1,
-                 gamma: float = 0.99):
+                 gamma: float = 0.99, beta_schedule=None):
         super().__init__(replay_buffer, batch_size=batch_size)
         self.keys = None if keys is None else list(keys)
         self.n_steps, self.gamma = n_steps, gamma
         plain = not getattr(self, "iterate", False) and getattr(self, "device", None) is None
         self.uniform = uniform_sampler(replay_buffer) if plain else None
+        self.prioritized = is_prioritized(replay_buffer)
+        self.beta_schedule = beta_schedule  # frames -> the sampler's beta (prioritised replay)
 
     def sample(self, batch):
         if self.uniform is None:
@@ -162,10 +186,31 @@ class FlatReplayBufferTrainer(ReplayBufferTrainer):
                                                      self.gamma))
         return batch
 
+    def anneal(self) -> None:
+        """The sampler's beta for this batch's updates, from the frames collected so far
+        (this batch's included), as the learning-rate schedule reads them."""
+        self.replay_buffer.sampler.beta = self.beta_schedule(self.trainer.collected_frames)
+
+    def update_priority(self, batch) -> None:
+        """The priorities the loss wrote into the replay batch (``"td_error"``), stored at
+        the batch's ``"index"`` (directly: ``update_tensordict_priority`` serves TorchRL's
+        own sampler class only)."""
+        if self.prioritized:
+            self.replay_buffer.update_priority(batch.get("index"),
+                                               batch.get(self.replay_buffer.priority_key))
+
     def register(self, trainer: Trainer, name: str = "replay_buffer") -> None:
-        # Uniform sampling: no priorities to update after the loss.
+        self.trainer = trainer
         trainer.register_op("batch_process", self.extend)
         trainer.register_op("process_optim_batch", self.sample)
+        if self.beta_schedule is not None:
+            trainer.register_op("pre_optim_steps", self.anneal)
+        if self.prioritized:  # after each update (uniform sampling has none to write)
+            after_step = getattr(trainer.optimization_stepper, "after_step", None)
+            if after_step is not None:  # the stepper bypasses the trainer's post_loss ops
+                after_step.append(self.update_priority)
+            else:
+                trainer.register_op("post_loss", self.update_priority)
         trainer.register_module(name, self)
 
 
@@ -302,8 +347,8 @@ def build(cfg: DictConfig, run_dir: Path, demonstrate: bool = True) -> TrainingG
     n_steps = cfg.collector.get("n_steps", 1)
     stored = replay_keys(learner, n_steps)
     FlatReplayBufferTrainer(replay_buffer, batch_size=cfg.replay_buffer.batch_size,
-                            keys=stored, n_steps=n_steps, gamma=cfg.algo.gamma
-                            ).register(trainer)
+                            keys=stored, n_steps=n_steps, gamma=cfg.algo.gamma,
+                            beta_schedule=beta_schedule(cfg)).register(trainer)
     demonstrated = demonstrate and add_demonstrations(cfg, params, reward, replay_buffer,
                                                       stored, device)
     if demonstrated:
