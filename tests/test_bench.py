@@ -54,9 +54,10 @@ def test_the_optim_table_divides_rates_of_the_same_round_robin(monkeypatch, caps
     # The runners replaced by stand-ins and the timing by fixed rates: the table must divide
     # the pipeline's rate by the bound row's rate of the same median_rates call, and give the
     # bound's sgemm rate as that rate times the update's FLOPs.
-    fake = {"DDPG (pipeline)": 90.0, bench.BOUND: 120.0, "SB3 DDPG": 60.0}
+    fake = {"DDPG (pipeline)": 90.0, bench.BOUND: 120.0, "SB3 DDPG": 60.0,
+            "DDPG (pipeline, prioritised replay)": 81.0}
     for name in ("pipeline_update_runner", "eager_update_runner", "sb3_update_runner",
-                 "plain_ddpg_runner"):
+                 "plain_ddpg_runner", "prioritized_update_runner"):
         monkeypatch.setattr(bench, name, lambda *a, **k: (lambda: 1))
     calls = []
 
@@ -72,6 +73,7 @@ def test_the_optim_table_divides_rates_of_the_same_round_robin(monkeypatch, caps
     assert calls == [1]
     assert rows["DDPG pipeline / FLOP bound"] == "75%"
     assert rows["DDPG pipeline / SB3 DDPG"] == "1.50"
+    assert rows["DDPG prioritised / uniform replay"] == "0.90"
     assert rows["sgemm GFLOP/s (the bound's 462 MFLOP per update)"] == "55.4"  # 120 x 461.8M
 
 

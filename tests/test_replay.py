@@ -1,4 +1,4 @@
-"""The trainer's uniform replay sampling against TorchRL's own ``sample``."""
+"""The trainer's replay sampling (uniform and prioritised) against TorchRL's own ``sample``."""
 
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ from torchrl.data import (
 )
 from torchrl.envs.transforms import Compose, RenameTransform
 
-from shiprl.training.replay import uniform_sampler
+from shiprl.training.prioritized import PrioritizedSampler
+from shiprl.training.replay import direct_sampler
 
 
 def transitions(n: int, offset: int = 0) -> TensorDict:
@@ -59,7 +60,7 @@ def test_the_uniform_sample_is_torchrl_s_batch_from_the_same_draw(wrapped):
         buffer.extend(transitions(80))
         if wrapped:
             buffer.extend(transitions(60, offset=80))  # rows 0-39 now hold 100-139
-    sampler = uniform_sampler(ours)
+    sampler = direct_sampler(ours)
     assert sampler is not None
     for _ in range(3):
         expected, got = theirs.sample(), sampler.sample(32)
@@ -71,12 +72,34 @@ def test_the_uniform_sample_is_torchrl_s_batch_from_the_same_draw(wrapped):
     assert torch.equal(ours._storage._rng.get_state(), theirs._storage._rng.get_state())
 
 
+def test_the_prioritised_sample_is_torchrl_s_batch_with_its_weights():
+    """Under prioritised replay the same rows from the same generator, and the sampler's
+    importance-sampling weights as TorchRL's sample adds them."""
+    buffers = []
+    for _ in range(2):
+        buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(100), batch_size=32,
+                                        sampler=PrioritizedSampler(100, alpha=0.6, beta=0.4))
+        buffer.set_rng(torch.Generator().manual_seed(7))
+        buffer.extend(transitions(80))
+        buffer.update_priority(torch.arange(80), torch.arange(80.0) % 7)
+        buffers.append(buffer)
+    ours, theirs = buffers
+    sampler = direct_sampler(ours)
+    assert sampler is not None
+    for _ in range(3):
+        expected, got = theirs.sample(), sampler.sample(32)
+        assert "priority_weight" in expected.keys()
+        assert_same_batch(expected, got)
+        assert torch.equal(got["action"], -got["index"].float().unsqueeze(-1))
+        assert not bool((got["index"] % 7 == 0).any())  # priority 0: eps^0.6, never drawn here
+
+
 def test_the_uniform_sample_follows_a_storage_loaded_from_a_checkpoint():
     """A buffer loaded from a state dict (a resumed run's): the batch is of the loaded rows."""
     ours, theirs = twin_buffers(max_size=50)
     for buffer in (ours, theirs):
         buffer.extend(transitions(50))
-    sampler = uniform_sampler(ours)
+    sampler = direct_sampler(ours)
     sampler.sample(8)
     source = TensorDictReplayBuffer(storage=LazyTensorStorage(50), batch_size=32)
     source.extend(transitions(50, offset=1000))
@@ -93,7 +116,7 @@ def test_an_empty_buffer_is_refused_as_torchrl_refuses_it():
     with pytest.raises(RuntimeError) as theirs:
         buffer.sample()
     with pytest.raises(RuntimeError) as ours:
-        uniform_sampler(buffer).sample(4)
+        direct_sampler(buffer).sample(4)
     assert str(ours.value) == str(theirs.value)
 
 
@@ -108,7 +131,7 @@ def test_an_empty_buffer_is_refused_as_torchrl_refuses_it():
     lambda: ReplayBuffer(storage=LazyTensorStorage(10)),
 ], ids=["slices", "without-replacement", "memmap", "transform", "not-tensordict"])
 def test_buffers_it_does_not_cover_keep_torchrl_s_sample(make):
-    assert uniform_sampler(make()) is None
+    assert direct_sampler(make()) is None
 
 
 def test_the_trainer_samples_through_it_and_trains_as_with_torchrl_s(tmp_path):
@@ -124,9 +147,9 @@ def test_the_trainer_samples_through_it_and_trains_as_with_torchrl_s(tmp_path):
     for fast in (True, False):
         graph = build(compose_config(overrides), tmp_path / str(fast))
         hook = graph.trainer._modules["replay_buffer"]
-        assert hook.uniform is not None
+        assert hook.direct is not None
         if not fast:
-            hook.uniform = None  # TorchRL's ReplayBuffer.sample
+            hook.direct = None  # TorchRL's ReplayBuffer.sample
         seen = []
         graph.trainer.register_op("process_optim_batch",
                                   lambda batch, seen=seen: seen.append(batch["index"]) or batch)

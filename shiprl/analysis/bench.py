@@ -31,7 +31,7 @@ at 1,048,576) rollout and Collector are left out and T is 10.
 Section ``optim``: optimisation steps per second (batch 256, the paper's sizes) of the
 pipeline's learners, of its DDPG update as it ran before :mod:`shiprl.training.compile`, of its
 NAF update on TorchRL's own replay sampling (the pipeline samples with
-:class:`shiprl.training.replay.UniformSampler`, the same batches), of a plain PyTorch DDPG
+:class:`shiprl.training.replay.DirectSampler`, the same batches), of a plain PyTorch DDPG
 loop and of Stable-Baselines3's DDPG, TD3 and SAC (``pip install .[bench]``), all
 round-robin in one process, for each ``--optim-threads``; and the FLOP bound: every matrix
 product of the DDPG update (forward and backward, batch 256) as torch sgemm calls and nothing
@@ -300,7 +300,12 @@ def _learning_setup(algo: str, overrides: tuple[str, ...] = (), all_keys: bool =
     from torchrl.objectives import SoftUpdate
 
     from shiprl.configs import compose_config
-    from shiprl.training.trainer import make_env, make_learner, replay_transitions
+    from shiprl.training.trainer import (
+        make_env,
+        make_learner,
+        make_replay_buffer,
+        replay_transitions,
+    )
     from shiprl.validation import reward_params, ship_params
 
     cfg = compose_config([f"algo={algo}", "env.num_ships=256", *overrides])
@@ -308,7 +313,7 @@ def _learning_setup(algo: str, overrides: tuple[str, ...] = (), all_keys: bool =
     torch.manual_seed(0)
     env = make_env(cfg, params, reward_params(cfg))
     learner = make_learner(cfg, params)
-    buffer = instantiate(cfg.replay_buffer)
+    buffer = make_replay_buffer(cfg)
     buffer.extend(replay_transitions(env.rollout(200, break_when_any_done=False),
                                      None if all_keys else learner.loss.in_keys))
     optimizer = instantiate(cfg.optimizer)(learner.param_groups())
@@ -351,16 +356,16 @@ def pipeline_update_runner(algo: str, updates: int, compile_cfg=None,
     """The update as the trainer runs it now: :class:`shiprl.training.compile.UpdateStep` (the
     learner's losses, DDPG's fused; the guard's one host check; foreach soft update) with
     fused Adam, on a replay sample per step drawn as the trainer draws it
-    (:class:`shiprl.training.replay.UniformSampler`; ``torchrl_sample``: by TorchRL's
+    (:class:`shiprl.training.replay.DirectSampler`; ``torchrl_sample``: by TorchRL's
     ``TensorDictReplayBuffer.sample``, the same batch)."""
     from shiprl.training.compile import make_update
-    from shiprl.training.replay import uniform_sampler
+    from shiprl.training.replay import direct_sampler
 
     learner, buffer, optimizer, target_update, cfg = _learning_setup(algo, overrides)
     update = make_update(learner, optimizer, target_update, compile_cfg,
                          clip_norm=cfg.algo.clip_grad_norm)
     batch = cfg.replay_buffer.batch_size
-    sample = buffer.sample if torchrl_sample else partial(uniform_sampler(buffer).sample, batch)
+    sample = buffer.sample if torchrl_sample else partial(direct_sampler(buffer).sample, batch)
     count = 0
 
     def run() -> int:
@@ -368,6 +373,31 @@ def pipeline_update_runner(algo: str, updates: int, compile_cfg=None,
         for _ in range(updates):
             count += 1
             update(sample(), count)
+        return updates
+
+    return run
+
+
+def prioritized_update_runner(algo: str, updates: int, alpha: float = 0.3) -> Callable[[], int]:
+    """:func:`pipeline_update_runner` under prioritised replay (``prioritized_replay.alpha``):
+    the sample drawn by :class:`shiprl.training.prioritized.PrioritizedSampler`, the
+    weighted losses, and the new priorities stored after each update, as the trainer does."""
+    from shiprl.training.compile import make_update
+    from shiprl.training.replay import direct_sampler
+
+    learner, buffer, optimizer, target_update, cfg = _learning_setup(
+        algo, ("optimizer.fused=true", f"prioritized_replay.alpha={alpha}"))
+    update = make_update(learner, optimizer, target_update, clip_norm=cfg.algo.clip_grad_norm)
+    sample = partial(direct_sampler(buffer).sample, cfg.replay_buffer.batch_size)
+    count = 0
+
+    def run() -> int:
+        nonlocal count
+        for _ in range(updates):
+            count += 1
+            batch = sample()
+            update(batch, count)
+            buffer.update_priority(batch.get("index"), batch.get("td_error"))
         return updates
 
     return run
@@ -552,6 +582,7 @@ def optim_section(args: argparse.Namespace) -> None:
     runners: dict[str, Callable[[], int] | None] = {
         "DDPG (pipeline)": pipeline_update_runner("ddpg", steps),
         "DDPG (before)": eager_update_runner("ddpg", steps),
+        "DDPG (pipeline, prioritised replay)": prioritized_update_runner("ddpg", steps),
         "SB3 DDPG": sb3_update_runner("ddpg", steps),
         "TD3 (pipeline)": pipeline_update_runner("td3", steps),
         "SB3 TD3": sb3_update_runner("td3", steps),
@@ -589,6 +620,10 @@ def optim_section(args: argparse.Namespace) -> None:
     for name in runners:
         rows.append([name] + [SB3_MISSING if name not in present else
                               f"{table[t][name]:.0f}" for t in args.optim_threads])
+    prioritized = "DDPG (pipeline, prioritised replay)"
+    rows.append(["DDPG prioritised / uniform replay"]
+                + [f"{table[t][prioritized] / table[t]['DDPG (pipeline)']:.2f}"
+                   for t in args.optim_threads])
     for name, base in (("DDPG pipeline / SB3 DDPG", "SB3 DDPG"),
                        ("DDPG pipeline / before", "DDPG (before)"),
                        ("TD3 pipeline / SB3 TD3", "SB3 TD3"),

@@ -19,10 +19,9 @@ another torch build; ``import torchrl._torchrl`` fails and the sampler refuses t
   the run's checkpoint holds, so a resumed run draws what the uninterrupted one did), and
   :meth:`state_dict` holds the priorities, so a resumed run continues with them.
 
-The trees are flat tensors, one per level (float64, so the sums of a million priorities
-keep their digits): a draw descends the levels for the whole batch at once, an update
-rewrites the changed leaves and their ancestors, about twenty small tensor operations each
-for a million transitions.
+The trees are flat tensors, one per level, of fan-out 32 (float64, so the sums of a million
+priorities keep their digits): a draw descends the four levels of a million transitions for
+the whole batch at once, an update rewrites the changed leaves and their ancestors.
 """
 
 from __future__ import annotations
@@ -36,21 +35,33 @@ __all__ = ["PrioritizedSampler", "beta_at", "is_prioritized"]
 
 
 class _SegmentTree:
-    """A complete binary tree over ``capacity`` leaves (padded to a power of two) whose
-    nodes hold ``op`` (sum or min) of their children; ``levels[0]`` is the root."""
+    """A complete tree of fan-out :attr:`FANOUT` over ``capacity`` leaves (padded to a power
+    of the fan-out) whose nodes hold ``op`` (sum or min) of their children; ``levels[0]``
+    is the root. A wide tree is shallow (four levels for a million leaves), so a draw or an
+    update of a whole batch is a few tensor operations per level: a binary tree's twenty
+    levels cost several times as much here."""
+
+    FANOUT = 32
 
     def __init__(self, capacity: int, op: str, neutral: float):
         self.capacity, self.op, self.neutral = capacity, op, neutral
-        depth = max(1, (capacity - 1).bit_length())
-        self.levels = [torch.full((2 ** d,), neutral, dtype=torch.float64)
+        depth, size = 1, self.FANOUT
+        while size < capacity:
+            depth, size = depth + 1, size * self.FANOUT
+        self.levels = [torch.full((self.FANOUT ** d,), neutral, dtype=torch.float64)
                        for d in range(depth + 1)]
 
     @property
     def leaves(self) -> torch.Tensor:
         return self.levels[-1]
 
-    def _combine(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
-        return left + right if self.op == "sum" else torch.minimum(left, right)
+    def _combine(self, children: torch.Tensor) -> torch.Tensor:
+        """Each row's ``op``: the parents' values of ``[parents, FANOUT]`` children."""
+        return children.sum(-1) if self.op == "sum" else children.amin(-1)
+
+    def _children(self, level: int, node: torch.Tensor) -> torch.Tensor:
+        """``[len(node), FANOUT]``: the children at ``level`` of the nodes ``node`` above."""
+        return self.levels[level].view(-1, self.FANOUT).index_select(0, node)
 
     def set(self, index: torch.Tensor, value: torch.Tensor) -> None:
         """Leaves ``index`` := ``value`` (a repeated index keeps one of its values), and
@@ -58,31 +69,29 @@ class _SegmentTree:
         self.leaves[index] = value.to(torch.float64)
         node = index
         for level in range(len(self.levels) - 1, 0, -1):
-            node = node // 2  # a repeated parent is written twice with the same value
-            children = self.levels[level]
-            self.levels[level - 1][node] = self._combine(children[2 * node],
-                                                         children[2 * node + 1])
+            node = node // self.FANOUT  # a repeated parent is written twice, the same value
+            self.levels[level - 1][node] = self._combine(self._children(level, node))
 
     def rebuild(self) -> None:
         """Every inner node recomputed from the leaves (after loading them)."""
         for level in range(len(self.levels) - 1, 0, -1):
-            children = self.levels[level]
-            self.levels[level - 1] = self._combine(children[0::2], children[1::2])
+            self.levels[level - 1] = self._combine(self.levels[level].view(-1, self.FANOUT))
 
     @property
     def root(self) -> torch.Tensor:
         return self.levels[0][0]
 
     def find(self, mass: torch.Tensor) -> torch.Tensor:
-        """Sum tree: for each ``mass`` in [0, root), the first leaf whose prefix sum
+        """Sum tree: for each ``mass`` in [0, root), the first leaf whose running sum
         exceeds it."""
         node = torch.zeros(mass.shape, dtype=torch.long)
-        mass = mass.clone()
+        last = self.FANOUT - 1
         for level in range(1, len(self.levels)):
-            left = self.levels[level][2 * node]
-            right = mass >= left
-            mass = torch.where(right, mass - left, mass)
-            node = 2 * node + right.long()
+            running = self._children(level, node).cumsum(-1)
+            child = (running <= mass.unsqueeze(-1)).sum(-1).clamp_max_(last)
+            before = running.gather(-1, (child - 1).clamp_min(0).unsqueeze(-1)).squeeze(-1)
+            mass = mass - torch.where(child > 0, before, 0.0)
+            node = node * self.FANOUT + child
         return node
 
 

@@ -52,7 +52,7 @@ from shiprl.training.hooks import (
 )
 from shiprl.training.n_step import STEPS_KEY, n_step_transitions
 from shiprl.training.prioritized import PrioritizedSampler, beta_at, is_prioritized
-from shiprl.training.replay import uniform_sampler
+from shiprl.training.replay import direct_sampler
 from shiprl.training.residual import PriorAction, greedy_policy, make_prior, prior_name
 from shiprl.training.threads import resolve_threads, usable_cores
 from shiprl.validation import (
@@ -159,10 +159,10 @@ class FlatReplayBufferTrainer(ReplayBufferTrainer):
     writes); the collector writes about 19, the losses read 6, and sampling the others cost
     most of a millisecond per update (docs/speed.md). None stores everything.
 
-    A uniform buffer is sampled by :class:`shiprl.training.replay.UniformSampler`: TorchRL's
+    The buffer is sampled by :class:`shiprl.training.replay.DirectSampler`: TorchRL's
     batch from the same draw, without its bookkeeping (a third of the time per sample).
 
-    A prioritised buffer is sampled by TorchRL; after each update the priorities the loss
+    Under prioritised replay, after each update the priorities the loss
     wrote into the replay batch are stored, and ``beta_schedule(frames)`` (if given) sets
     the sampler's importance-sampling exponent before each batch's updates."""
 
@@ -172,14 +172,14 @@ class FlatReplayBufferTrainer(ReplayBufferTrainer):
         self.keys = None if keys is None else list(keys)
         self.n_steps, self.gamma = n_steps, gamma
         plain = not getattr(self, "iterate", False) and getattr(self, "device", None) is None
-        self.uniform = uniform_sampler(replay_buffer) if plain else None
+        self.direct = direct_sampler(replay_buffer) if plain else None
         self.prioritized = is_prioritized(replay_buffer)
         self.beta_schedule = beta_schedule  # frames -> the sampler's beta (prioritised replay)
 
     def sample(self, batch):
-        if self.uniform is None:
+        if self.direct is None:
             return super().sample(batch)
-        return self.uniform.sample(self.batch_size)
+        return self.direct.sample(self.batch_size)
 
     def extend(self, batch):
         self.replay_buffer.extend(replay_transitions(batch, self.keys, self.n_steps,
