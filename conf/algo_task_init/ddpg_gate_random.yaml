@@ -16,3 +16,11 @@ env:
 # "n-step returns"; chosen on validation, the test read after).
 collector:
   n_steps: 5                 # 5-step returns (conf/config.yaml, collector.n_steps)
+# With 5-step returns every seed reaches 97% validation early (20,480-153,600 frames), and the
+# early stop at the first 97% ended the runs there. Trained to the whole budget instead, the
+# same runs (a seeded run is the same run until it stops) found better validated policies:
+# mean best validation 0.9720 against 0.9700 on seeds 0-4 and at least 0.9728 against 0.9712
+# on seeds 5-9, lowest 0.970 on both (docs/training.md, "The early stop with 5-step returns").
+trainer:
+  early_stop:
+    target_success: null     # train all collector.total_frames (163840), keep the best validated policy
