@@ -11,7 +11,7 @@ another torch build; ``import torchrl._torchrl`` fails and the sampler refuses t
   error for DDPG, TD3 and NAF, its absolute value for SAC, as TorchRL's losses write them)
   is drawn with probability ``(p + eps)^alpha / sum_j (p_j + eps)^alpha``;
 - a newly stored transition gets the largest priority seen so far (1 before any), so it is
-  drawn soon at least once;
+  likely to be drawn soon;
 - each drawn row carries ``"priority_weight" = (P(i) / min_j P(j))^(-beta)``, the
   importance-sampling weight normalised by the largest one; TorchRL's losses (and the
   fused ones, :mod:`shiprl.algorithms.fused`) then average their terms with these weights;
@@ -166,13 +166,15 @@ class PrioritizedSampler(Sampler):
             empty = self._sum.leaves[index] <= 0
         # (P(i) / P_min)^(-beta) = (p_i / p_min)^(-beta): the weights over their maximum
         weight = (self._sum.leaves[index] / self._min.root).pow(-self._beta)
-        return index, {"priority_weight": weight.to(torch.float32)}
+        # the trees live on the CPU; the batch is gathered on the storage's device
+        device = getattr(storage, "device", None) or "cpu"
+        return index.to(device), {"priority_weight": weight.to(device, torch.float32)}
 
     @torch.no_grad()
     def update_priority(self, index, priority, *, storage=None) -> None:
         """Transitions ``index`` get priority ``priority`` (one number, or one each);
         negative indices (rows a writer left out) are skipped."""
-        index = torch.as_tensor(index, dtype=torch.long).reshape(-1)
+        index = torch.as_tensor(index).to("cpu", torch.long).reshape(-1)
         priority = torch.as_tensor(priority, dtype=torch.float64).detach().cpu()
         priority = priority.reshape(-1).expand(index.shape) if priority.numel() == 1 \
             else priority.reshape(index.shape)
