@@ -357,38 +357,19 @@ def pipeline_update_runner(algo: str, updates: int, compile_cfg=None,
     learner's losses, DDPG's fused; the guard's one host check; foreach soft update) with
     fused Adam, on a replay sample per step drawn as the trainer draws it
     (:class:`shiprl.training.replay.DirectSampler`; ``torchrl_sample``: by TorchRL's
-    ``TensorDictReplayBuffer.sample``, the same batch)."""
+    ``TensorDictReplayBuffer.sample``, the same batch); under prioritised replay the new
+    priorities are stored after each update, as the trainer stores them."""
     from shiprl.training.compile import make_update
+    from shiprl.training.prioritized import is_prioritized
     from shiprl.training.replay import direct_sampler
 
     learner, buffer, optimizer, target_update, cfg = _learning_setup(algo, overrides)
     update = make_update(learner, optimizer, target_update, compile_cfg,
                          clip_norm=cfg.algo.clip_grad_norm)
-    batch = cfg.replay_buffer.batch_size
-    sample = buffer.sample if torchrl_sample else partial(direct_sampler(buffer).sample, batch)
-    count = 0
-
-    def run() -> int:
-        nonlocal count
-        for _ in range(updates):
-            count += 1
-            update(sample(), count)
-        return updates
-
-    return run
-
-
-def prioritized_update_runner(algo: str, updates: int, alpha: float = 0.3) -> Callable[[], int]:
-    """:func:`pipeline_update_runner` under prioritised replay (``prioritized_replay.alpha``):
-    the sample drawn by :class:`shiprl.training.prioritized.PrioritizedSampler`, the
-    weighted losses, and the new priorities stored after each update, as the trainer does."""
-    from shiprl.training.compile import make_update
-    from shiprl.training.replay import direct_sampler
-
-    learner, buffer, optimizer, target_update, cfg = _learning_setup(
-        algo, ("optimizer.fused=true", f"prioritized_replay.alpha={alpha}"))
-    update = make_update(learner, optimizer, target_update, clip_norm=cfg.algo.clip_grad_norm)
-    sample = partial(direct_sampler(buffer).sample, cfg.replay_buffer.batch_size)
+    batch_size = cfg.replay_buffer.batch_size
+    sample = (buffer.sample if torchrl_sample
+              else partial(direct_sampler(buffer).sample, batch_size))
+    prioritized = is_prioritized(buffer)
     count = 0
 
     def run() -> int:
@@ -397,10 +378,19 @@ def prioritized_update_runner(algo: str, updates: int, alpha: float = 0.3) -> Ca
             count += 1
             batch = sample()
             update(batch, count)
-            buffer.update_priority(batch.get("index"), batch.get("td_error"))
+            if prioritized:
+                buffer.update_priority(batch.get("index"), batch.get(buffer.priority_key))
         return updates
 
     return run
+
+
+def prioritized_update_runner(algo: str, updates: int, alpha: float = 0.3) -> Callable[[], int]:
+    """:func:`pipeline_update_runner` under prioritised replay (``prioritized_replay.alpha``):
+    the sample drawn by :class:`shiprl.training.prioritized.PrioritizedSampler`, the
+    weighted losses, and the new priorities stored after each update."""
+    return pipeline_update_runner(
+        algo, updates, overrides=("optimizer.fused=true", f"prioritized_replay.alpha={alpha}"))
 
 
 def plain_ddpg_runner(updates: int, batch: int = BATCH) -> Callable[[], int]:

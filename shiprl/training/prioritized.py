@@ -44,7 +44,7 @@ class _SegmentTree:
     FANOUT = 32
 
     def __init__(self, capacity: int, op: str, neutral: float):
-        self.capacity, self.op, self.neutral = capacity, op, neutral
+        self.op = op
         depth, size = 1, self.FANOUT
         while size < capacity:
             depth, size = depth + 1, size * self.FANOUT

@@ -194,10 +194,9 @@ class FlatReplayBufferTrainer(ReplayBufferTrainer):
     def update_priority(self, batch) -> None:
         """The priorities the loss wrote into the replay batch (``"td_error"``), stored at
         the batch's ``"index"`` (directly: ``update_tensordict_priority`` serves TorchRL's
-        own sampler class only)."""
-        if self.prioritized:
-            self.replay_buffer.update_priority(batch.get("index"),
-                                               batch.get(self.replay_buffer.priority_key))
+        own sampler class only); registered under prioritised replay only."""
+        self.replay_buffer.update_priority(batch.get("index"),
+                                           batch.get(self.replay_buffer.priority_key))
 
     def register(self, trainer: Trainer, name: str = "replay_buffer") -> None:
         self.trainer = trainer
