@@ -138,6 +138,38 @@ def test_td3_updates_its_actor_and_targets_every_second_step_only():
                for s in (1, 2, 3))
 
 
+def test_td3_critic_only_steps_leave_the_actor_out_and_log_the_latest_actor_terms():
+    """A critic-only step skips the actor's pass; the trainer's per-batch means still get
+    every term: the batch's latest computed value, and each new batch's first step
+    computes all of them (so a resumed run, which starts at a batch, logs what an
+    uninterrupted one does)."""
+    algo = learner("td3", actor_bound=3.0)
+    calls = []
+    fused = algo.compute_losses(batch(4))  # builds the fused losses
+
+    def spy(data, applied=None):
+        calls.append(applied)
+        return fused_call(data, applied)
+
+    fused_call, algo._fused = algo._fused, spy
+    del fused
+    optimizer = torch.optim.Adam(algo.param_groups())
+    stepper = GuardedOptimizationStepper(algo)
+    logged = []
+    for step, frames in ((1, 0), (2, 0), (3, 0), (5, 64)):
+        trainer = SimpleNamespace(optimizer=optimizer, clip_grad_norm=False, clip_norm=None,
+                                  _optim_count=step, collected_frames=frames)
+        logged.append(stepper.step(trainer, batch(32)))
+    # step 1 opens a batch: every term; 2 applies the actor; 3 is critic-only; 5 opens a batch
+    assert calls == [None, None, ("loss_qvalue",), None]
+    for losses in logged:
+        assert {"loss_actor", "loss_actor_bound", "loss_qvalue"} <= set(losses.keys())
+    assert torch.equal(logged[2]["loss_actor"], logged[1]["loss_actor"])  # held from step 2
+    assert torch.equal(logged[2]["loss_actor_bound"], logged[1]["loss_actor_bound"])
+    assert not torch.equal(logged[2]["loss_qvalue"], logged[1]["loss_qvalue"])
+    assert not torch.equal(logged[3]["loss_actor"], logged[1]["loss_actor"])  # computed anew
+
+
 def test_sac_learns_its_temperature_and_exports_the_tanh_of_its_mean():
     algo = learner("sac")
     groups = algo.param_groups()

@@ -252,9 +252,13 @@ def test_update_step_equals_the_eager_loop(algo):
         if twin.updates_targets(i):
             soft.step()
         for key in reference.keys():
-            if key.startswith("loss"):
+            if key.startswith("loss") and (applied is None or key in applied):
                 torch.testing.assert_close(losses[key], reference[key].detach(),
                                            rtol=1e-4, atol=1e-6)
+        # a critic-only step of TD3 leaves the actor's pass out (its terms too)
+        skipped = set(reference.keys()) - set(losses.keys())
+        assert skipped == ({"loss_actor", "state_action_value_actor"} if applied is not None
+                           else set()), (algo, i)
         assert torch.isfinite(losses["grad_norm"])
     for a, b in zip(learner.loss.state_dict().values(), twin.loss.state_dict().values(),
                     strict=True):

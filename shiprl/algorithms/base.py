@@ -117,7 +117,9 @@ class Algorithm(ABC):
     # ------------------------------------------------------------------ the update schedule
     def applied_losses(self, optim_step: int) -> tuple[str, ...] | None:
         """Loss terms back-propagated at optimisation step ``optim_step`` (counted from 1);
-        None: every ``loss*`` entry. The others are still computed and logged."""
+        None: every ``loss*`` entry. The others are logged all the same (the trainer's
+        update leaves out their work where the fused losses can: their logged values are
+        then those of the batch's latest step that computed them)."""
         return None
 
     def updates_targets(self, optim_step: int) -> bool:
@@ -130,16 +132,22 @@ class Algorithm(ABC):
         where its loss or networks are of a kind they do not cover. Default: None."""
         return None
 
-    def compute_losses(self, batch: TensorDictBase) -> TensorDictBase:
+    def compute_losses(self, batch: TensorDictBase,
+                       applied: tuple[str, ...] | None = None) -> TensorDictBase:
         """The losses of a replay batch: the fused losses where the learner has them and
         ``algo.fused_loss`` is true (also when the key is absent), else the TorchRL loss
         module's. Built at the first call, after any checkpoint was loaded into the
-        parameters they read in place."""
+        parameters they read in place.
+
+        ``applied``: the loss terms the caller back-propagates (:meth:`applied_losses`;
+        None: every term). The fused losses may then leave out the work of the others and
+        their entries (TD3's actor on a critic-only step); TorchRL's loss modules compute
+        every term."""
         fused = self.__dict__.get("_fused", _UNSET)
         if fused is _UNSET:
             fused = self._make_fused() if self.cfg.get("fused_loss", True) else None
             self._fused = fused
-        return self.loss(batch) if fused is None else fused(batch)
+        return self.loss(batch) if fused is None else fused(batch, applied)
 
     @classmethod
     def check_config(cls, algo: DictConfig, check) -> None:

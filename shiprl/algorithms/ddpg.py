@@ -47,7 +47,7 @@ class DDPG(Algorithm):
         return self.fuse(self.loss, getattr(self, "actor_net", None),
                          getattr(self, "critic_net", None), self.cfg.gamma)
 
-    def compute_losses(self, batch):
+    def compute_losses(self, batch, applied=None):
         """The losses (:meth:`Algorithm.compute_losses`; DDPG's, TD3's and SAC's fused ones
         share the critic's work between the losses).
 
@@ -56,11 +56,12 @@ class DDPG(Algorithm):
         tanh driven far into saturation has no gradient left (1 - tanh^2), so an actor
         whose output sits at the rate bound stops learning there; the term keeps the
         pre-activation where the gradient lives (tanh(3) = 0.995). It is an actor term: TD3
-        applies it on its delayed actor steps only."""
-        losses = super().compute_losses(batch)
+        applies it on its delayed actor steps only, and leaves it out with the actor's pass
+        on the others when ``applied`` says so."""
+        losses = super().compute_losses(batch, applied)
         preact = losses.pop(PREACTIVATION, None)  # the fused losses' actor pass gives it
         bound = self.cfg.get("actor_bound")
-        if bound is not None:
+        if bound is not None and (applied is None or "loss_actor_bound" in applied):
             if preact is None:
                 preact = self.greedy.preactivation(batch.get("observation"))
             losses.set("loss_actor_bound",

@@ -169,7 +169,8 @@ class FusedDDPGLosses:
         actor = self.actor_features(state)
         return actor, actor if self.same_features else self.critic_features(state)
 
-    def __call__(self, batch: TensorDictBase) -> TensorDict:
+    def __call__(self, batch: TensorDictBase, applied=None) -> TensorDict:
+        # applied (the terms this step back-propagates) changes nothing: DDPG applies both
         m = self.max_rate
         state, action, reward, terminated = _transitions(batch)
         f_actor, f_critic = self._features(state)
@@ -273,12 +274,18 @@ class FusedTD3Losses(FusedDDPGLosses):
         self.policy_noise, self.noise_clip = float(loss.policy_noise), float(loss.noise_clip)
         self.min_action, self.max_action = loss.min_action, loss.max_action
 
-    def __call__(self, batch: TensorDictBase) -> TensorDict:
+    def __call__(self, batch: TensorDictBase, applied=None) -> TensorDict:
+        """``applied``: the terms this step back-propagates (None: all). Without
+        ``loss_actor`` among them (a critic-only step of the delayed actor) the actor's pass
+        is left out, and so are its entries (``loss_actor``, ``state_action_value_actor``,
+        the pre-activation); the critics' values and gradients are the same."""
         m = self.max_rate
+        with_actor = applied is None or "loss_actor" in applied
         state, action, reward, terminated = _transitions(batch)
         f_actor, f_critic = self._features(state)
-        pre = _actor_preactivation(f_actor, self.actor)
-        mu = m * torch.tanh(pre)
+        if with_actor:
+            pre = _actor_preactivation(f_actor, self.actor)
+            mu = m * torch.tanh(pre)
         noise = (torch.randn_like(action) * self.policy_noise).clamp(-self.noise_clip,
                                                                        self.noise_clip)
         with torch.no_grad():
@@ -294,16 +301,15 @@ class FusedTD3Losses(FusedDDPGLosses):
         pred, q_at = _twin_critic_shared(f_critic, action, self.critic, m)
         squared = (pred - target).pow(2)
         loss_qvalue = _mean(squared.sum(0), weights)
-        q_mu = q_at(mu)
-        loss_actor = -_mean(q_mu[0], weights)
         pred_d = pred.detach()
         _write_priority(batch, weights, squared.detach().max(0)[0])
-        return TensorDict(
-            {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue,
-             "state_action_value_actor": q_mu.detach(), "next_state_value": next_value,
-             "pred_value": pred_d, "target_value": target, PREACTIVATION: pre},
-            batch_size=[],
-        )
+        out = {"loss_qvalue": loss_qvalue, "next_state_value": next_value,
+               "pred_value": pred_d, "target_value": target}
+        if with_actor:
+            q_mu = q_at(mu)
+            out.update(loss_actor=-_mean(q_mu[0], weights),
+                       state_action_value_actor=q_mu.detach(), **{PREACTIVATION: pre})
+        return TensorDict(out, batch_size=[])
 
 
 def fused_td3_losses(loss, actor, critic, gamma: float) -> FusedTD3Losses | None:
@@ -352,7 +358,8 @@ class FusedSACLosses(FusedDDPGLosses):
                     - 2.0 * (_LOG_2 - pre - F.softplus(-2.0 * pre)) - math.log(self.max_rate))
         return action, log_prob.sum(-1), loc
 
-    def __call__(self, batch: TensorDictBase) -> TensorDict:
+    def __call__(self, batch: TensorDictBase, applied=None) -> TensorDict:
+        # applied changes nothing: SAC applies every term at every step
         m = self.max_rate
         state, action, reward, terminated = _transitions(batch)
         alpha = self.loss._alpha  # exp(log_alpha), detached (and clamped as SACLoss does)
@@ -450,7 +457,8 @@ class FusedNAFLosses:
         mu_preact = self._head(h, w, 1)
         return value_within_bound(value, mu_preact, torch.exp(log_diag).unsqueeze(-1))
 
-    def __call__(self, batch: TensorDictBase) -> TensorDict:
+    def __call__(self, batch: TensorDictBase, applied=None) -> TensorDict:
+        # applied changes nothing: NAF's one loss applies at every step
         state, action, reward, terminated = _transitions(batch)
         with torch.no_grad():  # y = r + gamma (1 - terminated) V'(s'), TorchRL's TD(0) form
             next_h = self._body(batch.get(("next", "observation")), self.target)

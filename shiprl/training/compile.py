@@ -1,7 +1,8 @@
 """The optimisation step as one function, optionally compiled: ``compile.*`` options.
 
 :class:`UpdateStep` runs one whole update of a learner: its losses on a replay batch, the
-backward pass of the loss terms the learner applies at this step (TD3's delayed actor), the
+backward pass of the loss terms the learner applies at this step (TD3's delayed actor: the
+actor's forward pass too is left out on its critic-only steps, as Stable-Baselines3 does), the
 gradient norm (and clipping), the optimiser step and, when the learner asks for it, the soft
 target update as one ``torch._foreach_lerp_`` over all target tensors
 (:class:`ForeachSoftUpdate`). It is split in two functions with one host check between them,
@@ -164,11 +165,12 @@ class UpdateStep:
         self._apply: dict = {}
 
     # ------------------------------------------------------------------ the two halves
-    def _make_forward_backward(self, applied) -> Callable:
+    def _make_forward_backward(self, applied, every_term: bool) -> Callable:
         algorithm, params, clip = self.algorithm, self.params, self.clip_norm
+        asked = None if every_term else applied
 
         def forward_backward(batch: TensorDictBase):
-            losses = algorithm.compute_losses(batch)
+            losses = algorithm.compute_losses(batch, asked)
             total = sum(losses.get(k) for k in _loss_keys(losses, applied))
             total.backward()
             grads = [p.grad for p in params if p.grad is not None]
@@ -205,12 +207,14 @@ class UpdateStep:
         return fn
 
     # ------------------------------------------------------------------ one step
-    def forward_backward(self, batch: TensorDictBase, optim_step: int):
+    def forward_backward(self, batch: TensorDictBase, optim_step: int,
+                         every_term: bool = False):
         applied = self.algorithm.applied_losses(optim_step)
-        key = None if applied is None else tuple(applied)
+        applied = None if applied is None else tuple(applied)
+        key = (applied, every_term)
         fn = self._forward_backward.get(key)
         if fn is None:
-            fn = self._forward_backward[key] = self._make_forward_backward(key)
+            fn = self._forward_backward[key] = self._make_forward_backward(applied, every_term)
         return fn(batch)
 
     def apply(self, optim_step: int) -> None:
@@ -221,9 +225,12 @@ class UpdateStep:
             fn = self._apply[update_targets] = self._make_apply(update_targets)
         fn()
 
-    def step(self, batch: TensorDictBase, optim_step: int, where: str = "") -> TensorDictBase:
-        """One whole update; ``where`` (e.g. "(frame 1024)") goes into a refusal's message."""
-        losses, finite = self.forward_backward(batch, optim_step)
+    def step(self, batch: TensorDictBase, optim_step: int, where: str = "",
+             every_term: bool = False) -> TensorDictBase:
+        """One whole update; ``where`` (e.g. "(frame 1024)") goes into a refusal's message.
+        The losses the step does not apply (TD3's actor on a critic-only step) are left out
+        where the learner's losses can leave them out, unless ``every_term``."""
+        losses, finite = self.forward_backward(batch, optim_step, every_term)
         if not bool(finite):  # the one host check of a step: refuse before applying
             self.optimizer.zero_grad(set_to_none=True)
             raise self._non_finite(losses, optim_step, where)

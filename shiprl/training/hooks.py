@@ -576,7 +576,10 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
     """TorchRL's default stepper, refusing to apply a step whose loss is NaN or Inf.
 
     The algorithm computes the losses and says which of them this step back-propagates
-    (TD3's delayed actor); every term is still returned, so the logged means stay complete.
+    (TD3's delayed actor). Every term is still returned, for the trainer's per-batch means:
+    a term whose work the step left out (TD3's actor on a critic-only step) takes its value
+    from the batch's latest step that computed it, and the first step of each collected
+    batch computes every term, so the log does not depend on where a run was resumed.
     The step runs as :class:`shiprl.training.compile.UpdateStep` (built at the first step, over the
     trainer's optimiser): losses, backward, gradient norm (clipped with the trainer's
     ``clip_norm``), one host check of the loss and the norm, the optimiser step, and, when a
@@ -594,6 +597,8 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
         self.options = CompileOptions.from_config(compile_cfg)
         self._update = None
         self._optimizer = None
+        self._latest = None  # this batch's latest losses (the values of terms left out)
+        self._latest_batch = None  # the trainer's collected_frames at that step
 
     def update_step(self, trainer: Trainer):
         """The :class:`shiprl.training.compile.UpdateStep` over ``trainer.optimizer``."""
@@ -605,8 +610,16 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
         return self._update
 
     def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
+        batch = trainer.collected_frames
+        first = self._latest is None or self._latest_batch != batch
         losses = self.update_step(trainer).step(sub_batch, trainer._optim_count,
-                                                f"(frame {trainer.collected_frames})")
+                                                f"(frame {batch})", every_term=first)
+        if not first:
+            for key in self._latest.keys():
+                if key not in losses.keys():
+                    losses.set(key, self._latest.get(key))
+        # a copy: the trainer averages a batch's later steps into its first step's TensorDict
+        self._latest, self._latest_batch = losses.copy(), batch
         for hook in self.after_step:  # the replay batch, with what the loss wrote into it
             hook(sub_batch)
         return losses
