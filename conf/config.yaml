@@ -54,7 +54,7 @@ collector:
   frames_per_batch: 1024     # ship-steps collected between optimisation phases
   total_frames: 163840       # most frames (ship-steps) to train, 160 batches; early stopping may end sooner
   init_random_frames: 10240  # warm-up frames with uniform random actions (kept in the buffer)
-  n_steps: 1                 # n-step returns: each stored transition sums up to n rewards (fewer where its episode or the batch ends) and bootstraps from the observation that many steps on (shiprl/training/n_step.py); 1 = the paper's TD(0); DDPG and TD3 on the gate from random starts: 5 (conf/algo_task_init/), NAF and SAC keep 1 (docs/training.md, "n-step returns")
+  n_steps: 1                 # n-step returns: each stored transition sums up to n rewards (fewer where its episode or the batch ends) and bootstraps from the observation that many steps on (shiprl/training/n_step.py); 1 = the paper's TD(0); DDPG, TD3 and SAC on the gate from random starts: 5 (conf/algo_task_init/), NAF keeps 1 (docs/training.md, "n-step returns")
 
 replay_buffer:               # TorchRL's TensorDictReplayBufferConfig
   batch_size: 256            # transitions per optimisation step
@@ -142,7 +142,7 @@ hydra:
       init: fixed, random                  the start states (conf/init/)
       algo_task: naf_current, naf_slalom, naf_random_course, sac_current   a learner's settings for one task, loaded by itself
       algo_init: naf_fixed, naf_random     a learner's settings for one kind of start, loaded by itself
-      algo_task_init: naf_gate_random, ddpg_gate_random   a learner's settings for one task and kind of start, loaded by itself
+      algo_task_init: naf_gate_random, ddpg_gate_random, td3_gate_random, sac_gate_random   a learner's settings for one task and kind of start, loaded by itself
       optimizer: adam, adamw, ...          TorchRL's registered optimizer configs
       logger: csv, tensorboard, wandb, ... TorchRL's loggers (the package must be installed)
       hydra/launcher: basic, joblib        run sweep jobs one by one or in parallel

@@ -548,6 +548,23 @@ def test_naf_and_ddpg_from_random_starts_train_their_whole_budget_and_only_they(
     assert target("trainer.early_stop.target_success=0.97") == 0.97  # the command line wins
 
 
+def test_five_step_returns_for_ddpg_td3_and_sac_on_the_gate_from_random_starts_only():
+    """conf/algo_task_init/{ddpg,td3,sac}_gate_random.yaml; NAF, the fixed start and the other
+    tasks keep one step, and the command line wins."""
+    from shiprl.configs import compose_config
+
+    def n_steps(*overrides):
+        return compose_config(list(overrides)).collector.n_steps
+
+    for algo in ("ddpg", "td3", "sac"):
+        assert n_steps(f"algo={algo}") == 5
+        assert n_steps(f"algo={algo}", "init=fixed") == 1
+        assert n_steps(f"algo={algo}", "task=current") == 1
+        assert n_steps(f"algo={algo}", "collector.n_steps=1") == 1
+    assert n_steps() == 1  # NAF
+    assert n_steps("algo=naf", "init=random") == 1
+
+
 def test_sac_under_the_current_and_only_it_stops_after_three_flat_validations():
     """conf/algo_task/sac_current.yaml; the command line wins."""
     from shiprl.configs import compose_config
