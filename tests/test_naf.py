@@ -258,7 +258,7 @@ def test_non_finite_loss_is_a_clear_error_naming_the_step():
     optimizer = torch.optim.Adam(loss.parameters())
     before = [p.detach().clone() for p in loss.q_network_params.values(True, True)]
 
-    def nan_loss(batch):
+    def nan_loss(batch, applied=None):
         out = loss(batch)
         out["loss_value"] = out["loss_value"] * float("nan")
         return out
