@@ -116,7 +116,7 @@ trainer:
   lr_end_fraction: 0.0       # linear: the fraction of the configured rates reached at collector.total_frames, in [0, 1]
   policy_average: 0.0        # decay of an exponential moving average of the greedy policy's weights, updated every optimisation step; validated, selected and exported instead of the online policy (0: off; e.g. 0.999 averages over about 1000 updates; docs/training.md)
   early_stop:                # stop training early, judged on the periodic validation (null = off)
-    target_success: 0.97     # stop once validation success reaches this (init=fixed: 1.0, the start passes)
+    target_success: 0.97     # stop once validation success reaches this (init=fixed: 1.0, the start passes; null, the whole budget: NAF, and DDPG and TD3 on the gate, from random starts)
     patience: null           # stop after this many validations without a better policy
     patience_from_success: 0.9   # ... counted only once the best validation success has reached this, so a run that has not learned yet (validations of a few %) is never stopped by it (null: from the first validation)
 

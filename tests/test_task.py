@@ -527,24 +527,24 @@ def test_the_courses_train_their_whole_budget():
     for algo in ("ddpg", "td3", "sac", "naf"):
         cfg = compose_config(["task=random_course", f"algo={algo}"])
         assert cfg.trainer.early_stop.target_success is None, algo
-    assert compose_config(["task=gate", "algo=td3"]).trainer.early_stop.target_success == 0.97
+    assert compose_config(["task=gate", "algo=sac"]).trainer.early_stop.target_success == 0.97
     assert compose_config(["task=slalom", "trainer.early_stop.target_success=0.97"]
                           ).trainer.early_stop.target_success == 0.97
 
 
-def test_naf_and_ddpg_from_random_starts_train_their_whole_budget_and_only_they():
+def test_naf_ddpg_and_td3_from_random_starts_train_their_whole_budget_and_only_they():
     from shiprl.configs import compose_config
 
     def target(*overrides):
         return compose_config(list(overrides)).trainer.early_stop.target_success
 
     assert target() is None  # NAF, random starts: conf/algo_init/naf_random.yaml
-    assert target("algo=ddpg") is None  # on the gate: conf/algo_task_init/ddpg_gate_random.yaml
+    for algo in ("ddpg", "td3"):  # on the gate: conf/algo_task_init/{ddpg,td3}_gate_random.yaml
+        assert target(f"algo={algo}") is None
+        assert target(f"algo={algo}", "init=fixed") == 1.0
+        assert target(f"algo={algo}", "task=current") == 0.97
     assert target("init=fixed") == 1.0  # the fixed start still stops at its first pass
-    assert target("algo=ddpg", "init=fixed") == 1.0
-    assert target("algo=ddpg", "task=current") == 0.97
-    for algo in ("td3", "sac"):
-        assert target(f"algo={algo}") == 0.97
+    assert target("algo=sac") == 0.97
     assert target("trainer.early_stop.target_success=0.97") == 0.97  # the command line wins
 
 

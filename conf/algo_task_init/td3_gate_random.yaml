@@ -8,3 +8,11 @@
 # "n-step returns"; chosen on validation, the test read after).
 collector:
   n_steps: 5                 # 5-step returns (conf/config.yaml, collector.n_steps)
+# With 5-step returns every seed reaches 97% validation early (30,720-102,400 frames), and
+# the early stop at the first 97% ended the runs there. Trained to the whole budget, the same
+# runs found better validated policies: over seeds 0-9 mean best validation 0.9720 against
+# 0.9702 (0.9712 against 0.9704 on seeds 0-4, 0.9728 against 0.9700 on seeds 5-9), lowest
+# 0.970 on both (docs/training.md, "The early stop with 5-step returns").
+trainer:
+  early_stop:
+    target_success: null     # train all collector.total_frames (163840), keep the best validated policy
