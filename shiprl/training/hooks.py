@@ -598,7 +598,7 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
         self._update = None
         self._optimizer = None
         self._latest = None  # this batch's latest losses (the values of terms left out)
-        self._latest_batch = None  # the trainer's collected_frames at that step
+        self._latest_batch = None  # the trainer's collected_frames at that step (None: none yet)
 
     def update_step(self, trainer: Trainer):
         """The :class:`shiprl.training.compile.UpdateStep` over ``trainer.optimizer``."""
@@ -611,13 +611,11 @@ class GuardedOptimizationStepper(DefaultOptimizationStepper):
 
     def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
         batch = trainer.collected_frames
-        first = self._latest is None or self._latest_batch != batch
+        first = self._latest_batch != batch  # also the run's (or resume's) first step
         losses = self.update_step(trainer).step(sub_batch, trainer._optim_count,
                                                 f"(frame {batch})", every_term=first)
-        if not first:
-            for key in self._latest.keys():
-                if key not in losses.keys():
-                    losses.set(key, self._latest.get(key))
+        if not first:  # the terms this step left out: their latest values in this batch
+            losses.update(self._latest.exclude(*losses.keys()))
         # a copy: the trainer averages a batch's later steps into its first step's TensorDict
         self._latest, self._latest_batch = losses.copy(), batch
         for hook in self.after_step:  # the replay batch, with what the loss wrote into it
