@@ -582,6 +582,23 @@ def test_sac_under_the_current_and_only_it_stops_after_three_flat_validations():
     assert patience("task=current", "algo=sac", "trainer.early_stop.patience=null") is None
 
 
+def test_sac_under_the_current_and_only_it_takes_half_the_updates_per_frame():
+    """conf/algo_task/sac_current.yaml (docs/tasks.md); the command line wins."""
+    from shiprl.configs import compose_config
+
+    def updates(*overrides):
+        return compose_config(list(overrides)).trainer.updates_per_frame
+
+    assert updates("task=current", "algo=sac") == 0.125
+    assert updates("task=current", "algo=sac", "init=fixed") == 0.125
+    assert updates("algo=sac") == 0.25  # the gate
+    for task in ("slalom", "random_course"):
+        assert updates(f"task={task}", "algo=sac") == 0.25
+    for algo in ("naf", "ddpg", "td3"):
+        assert updates("task=current", f"algo={algo}") == 0.25
+    assert updates("task=current", "algo=sac", "trainer.updates_per_frame=0.5") == 0.5
+
+
 def test_the_learner_task_settings_leave_the_other_learners_alone():
     from shiprl.configs import compose_config
 

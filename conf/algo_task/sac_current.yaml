@@ -11,3 +11,7 @@
 trainer:
   early_stop:
     patience: 3              # stop after 3 validations without a better policy (the 97% target stays too)
+  # Half the default updates per frame: over seeds 0-9 SAC validated 0.42 points better
+  # (0.9676 against 0.9634, lowest seed 0.958 against 0.954) and passed 0.27 points more of
+  # 2000 held-out starts, with most of its late decline gone (docs/tasks.md).
+  updates_per_frame: 0.125   # optimisation steps per collected frame (conf/config.yaml: 0.25)
