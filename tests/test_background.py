@@ -336,3 +336,72 @@ def test_patience_counts_only_once_the_best_has_reached_its_floor(tmp_path, pati
     if stop_at is not None:
         assert evaluator.stop_reason == (f"no better validation success for {patience} "
                                          f"evaluations at {10240 * stop_at} frames")
+
+
+def _evaluator(tmp_path, **rules):
+    from types import SimpleNamespace
+
+    from shiprl.training.hooks import GreedyEvaluator, RunClock
+
+    tmp_path.mkdir(exist_ok=True)
+    return GreedyEvaluator(torch.nn.Linear(2, 1), torch.zeros(1, 4), None, None, tmp_path,
+                           10240, SimpleNamespace(episodes=0), RunClock(), **rules)
+
+
+def _validate(evaluator, successes, start: int = 1) -> int | None:
+    """Record ``successes`` as validations ``start``, ``start + 1``, ...; the number of the
+    one that stops the run (None: none does)."""
+    for n, success in enumerate(successes, start=start):
+        summary = {"success_rate": success, "out_of_bounds_rate": 1 - success,
+                   "timeout_rate": 0.0, "mean_steps_to_gate": 1000.0, "mean_return": 0.0}
+        evaluator._record(10240 * n, 0, summary, state={})
+        if evaluator.stop_reason is not None:
+            return n
+    return None
+
+
+@pytest.mark.parametrize(("first", "then", "stops_again"), [
+    # stopped on patience 3 at validation 11; patience 4 would never have stopped it
+    ({"patience": 3, "patience_from": 0.9}, {"patience": 4, "patience_from": 0.9}, None),
+    # stopped at the first 0.95 (validation 12); a target of 0.968 stops it at 13
+    ({"stop_at": 0.95}, {"stop_at": 0.968}, 13),
+    # no early stop at all after the resume: the whole budget
+    ({"stop_at": 0.95, "patience": 3, "patience_from": 0.9}, {}, None),
+])
+def test_an_early_stop_is_judged_again_by_the_rules_of_the_resume(tmp_path, first, then,
+                                                                 stops_again):
+    """A run stopped early and resumed with looser rules goes on as a run with those rules
+    from the start (an uninterrupted evaluator on the same validations); under its own rules
+    it stays stopped with the same reason."""
+    stopped = _evaluator(tmp_path / "a", **first)
+    at = _validate(stopped, SAC_SEED_6)
+    assert at is not None
+    state = stopped.state_dict()
+
+    same = _evaluator(tmp_path / "a", **first)  # resumed in the run's folder
+    same.load_state_dict(state)
+    assert same.stop_reason == stopped.stop_reason
+
+    resumed = _evaluator(tmp_path / "a", **then)
+    resumed.load_state_dict(state)
+    assert resumed.stop_reason is None
+    uninterrupted = _evaluator(tmp_path / "d", **then)
+    assert _validate(uninterrupted, SAC_SEED_6[:at]) is None
+    assert _validate(resumed, SAC_SEED_6[at:], start=at + 1) == stops_again
+    assert _validate(uninterrupted, SAC_SEED_6[at:], start=at + 1) == stops_again
+    assert resumed.stop_reason == uninterrupted.stop_reason
+    def selected(evaluator):  # the best validation, wall time aside
+        return {k: v for k, v in evaluator.best.items() if k != "wall_time_s"}
+
+    assert selected(resumed) == selected(uninterrupted)
+    assert resumed.since_best == uninterrupted.since_best
+
+
+def test_a_checkpoint_written_before_the_last_evaluation_was_kept_keeps_its_stop(tmp_path):
+    stopped = _evaluator(tmp_path / "a", patience=3, patience_from=0.9)
+    _validate(stopped, SAC_SEED_6)
+    state = stopped.state_dict()
+    del state["last_evaluation"]
+    resumed = _evaluator(tmp_path / "a", patience=4, patience_from=0.9)
+    resumed.load_state_dict(state)
+    assert resumed.stop_reason == stopped.stop_reason

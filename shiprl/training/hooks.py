@@ -216,6 +216,8 @@ class GreedyEvaluator(TrainerHookBase):
         self.best_state: dict | None = None
         self.since_best = 0
         self.stop_reason: str | None = None
+        # the last recorded validation's frames and success: what an early stop judged
+        self.last_evaluation: dict | None = None
         self.trainer: Trainer | None = None
 
     def register(self, trainer: Trainer, name: str = "greedy_evaluator") -> None:
@@ -345,30 +347,50 @@ class GreedyEvaluator(TrainerHookBase):
             self.since_best = 0
         else:
             self.since_best += 1
-        if self.stop_at is not None and success >= self.stop_at:
-            self.stop_reason = (f"validation success {success:.3f} reached the target "
-                                f"{self.stop_at} at {frames} frames")
-        elif (self.patience is not None and self.since_best >= self.patience
-              and (self.patience_from is None
-                   or self.best["success_rate"] >= self.patience_from)):
-            self.stop_reason = (f"no better validation success for {self.since_best} "
-                                f"evaluations at {frames} frames")
+        self.last_evaluation = {"frames": frames, "success_rate": success}
+        reason = self._stop_rule(success, frames)
+        if reason is not None:
+            self.stop_reason = reason
         if self.trainer is not None:
             self.trainer._log(**{f"eval/{k}": summary[k] for k in EVAL_COLUMNS[3:]
                                  if not math.isnan(summary[k])})
             self.trainer._log(log_pbar=True, eval_success=success)
 
+    def _stop_rule(self, success: float, frames: int) -> str | None:
+        """Why training stops after a validation of ``success`` at ``frames`` (None: it
+        goes on), by this evaluator's target and patience."""
+        if self.stop_at is not None and success >= self.stop_at:
+            return (f"validation success {success:.3f} reached the target "
+                    f"{self.stop_at} at {frames} frames")
+        if (self.patience is not None and self.since_best >= self.patience
+                and (self.patience_from is None
+                     or self.best["success_rate"] >= self.patience_from)):
+            return (f"no better validation success for {self.since_best} "
+                    f"evaluations at {frames} frames")
+        return None
+
     def state_dict(self) -> dict:
         return {"rows": self.rows, "last_frames": self.last_frames,
                 "first_target": dict(self.first_target), "best": self.best,
                 "best_state": self.best_state, "since_best": self.since_best,
-                "stop_reason": self.stop_reason, "pending": self.pending}
+                "stop_reason": self.stop_reason, "pending": self.pending,
+                "last_evaluation": self.last_evaluation}
 
     def load_state_dict(self, state: dict) -> None:
+        """Restore the evaluator of a checkpoint. An early stop is judged again by this
+        evaluator's rules: stopping changes nothing before it, so a run stopped on its
+        target or patience and resumed with a higher target or a longer patience goes on as
+        a run with those settings from the start would have (and stays stopped under the
+        same ones). A checkpoint without ``last_evaluation`` (written before it was kept)
+        keeps its stop as it was."""
         self.rows, self.last_frames = int(state["rows"]), int(state["last_frames"])
         self.first_target = dict(state["first_target"])
         self.best, self.best_state = state["best"], state["best_state"]
         self.since_best, self.stop_reason = int(state["since_best"]), state["stop_reason"]
+        self.last_evaluation = state.get("last_evaluation")
+        if self.stop_reason is not None and self.last_evaluation is not None:
+            last = self.last_evaluation
+            self.stop_reason = self._stop_rule(last["success_rate"], last["frames"])
         self.pending = state.get("pending")  # a checkpoint of before eval.background: none
         self.table.truncate(self.rows)
 
