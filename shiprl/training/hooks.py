@@ -50,6 +50,14 @@ class CsvTable:
         lines = self.path.read_text().splitlines(keepends=True)
         self.path.write_text("".join(lines[: n_rows + 1]))
 
+    def last_row(self) -> dict | None:
+        """The last row, by column name (None: no row)."""
+        if not self.path.exists():
+            return None
+        with self.path.open(newline="") as f:
+            rows = list(csv.DictReader(f))
+        return rows[-1] if rows else None
+
 
 class EpisodeRecorder(TrainerHookBase):
     """Turns collected batches into per-episode rows (``episodes.csv``), logger scalars, the
@@ -381,18 +389,22 @@ class GreedyEvaluator(TrainerHookBase):
         evaluator's rules: stopping changes nothing before it, so a run stopped on its
         target or patience and resumed with a higher target or a longer patience goes on as
         a run with those settings from the start would have (and stays stopped under the
-        same ones). A checkpoint without ``last_evaluation`` (written before it was kept)
-        keeps its stop as it was."""
+        same ones). A checkpoint written before ``last_evaluation`` was kept takes it from
+        the last row of ``evaluations.csv`` it covers."""
         self.rows, self.last_frames = int(state["rows"]), int(state["last_frames"])
         self.first_target = dict(state["first_target"])
         self.best, self.best_state = state["best"], state["best_state"]
         self.since_best, self.stop_reason = int(state["since_best"]), state["stop_reason"]
+        self.pending = state.get("pending")  # a checkpoint of before eval.background: none
+        self.table.truncate(self.rows)
         self.last_evaluation = state.get("last_evaluation")
+        row = self.table.last_row() if self.last_evaluation is None and self.rows else None
+        if row is not None:
+            self.last_evaluation = {"frames": int(row["frames"]),
+                                    "success_rate": float(row["success_rate"])}
         if self.stop_reason is not None and self.last_evaluation is not None:
             last = self.last_evaluation
             self.stop_reason = self._stop_rule(last["success_rate"], last["frames"])
-        self.pending = state.get("pending")  # a checkpoint of before eval.background: none
-        self.table.truncate(self.rows)
 
 
 class StatelessHook(TrainerHookBase):
