@@ -8,7 +8,9 @@ left them (rows written after it, by a run that was killed, are cut back first).
 
 Only keys that do not change what was learned so far may be overridden: the training length,
 the evaluation and trainer schedules, threads, the device (a run trained on a GPU may
-continue on the CPU) and the logger's options.
+continue on the CPU) and the logger's options. A run that stopped early is judged again by
+the resumed config's ``trainer.early_stop``: with a higher target or a longer patience (or
+none) it goes on as a run with those settings from the start would have.
 """
 
 from __future__ import annotations
