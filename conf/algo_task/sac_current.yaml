@@ -9,7 +9,8 @@
 # of ten seeds improved after 3 and 6 validations without improvement (docs/results.md, "No
 # patience for SAC on the gate, and the patience's floor"). All of this was measured at 0.25
 # updates per frame; at today's 0.125 (below) seeds 0-4 and 8-9 trained their whole budget,
-# seeds 6-7 stopped at the 97% target and seed 5 alone on its patience.
+# seeds 6-7 stopped at the 97% target and seed 5 alone on its patience. Seeds 0-5 continued
+# without patience (seeds 0-4 to 245,760 frames) exported the same policies (docs/tasks.md).
 trainer:
   early_stop:
     patience: 3              # stop after 3 validations without a better policy (the 97% target stays too)
