@@ -471,34 +471,33 @@ def test_early_stopping_on_patience_stops_and_stays_stopped_on_resume(tmp_path):
     assert json.loads((run_dir / "summary.json").read_text())["frames"] == 768
 
 
-def test_a_run_stopped_on_patience_resumes_with_a_longer_one_as_if_run_with_it(tmp_path):
-    # The run above, stopped by patience 2 at 768 frames, resumed with patience 4: it goes on
-    # and stops where a run with patience 4 from the start does, with the same rows.
-    no_floor = "trainer.early_stop.patience_from_success=null"
-    run_dir = train(tmp_path, "run", "collector.total_frames=4096",
-                    "trainer.early_stop.patience=2", no_floor)
-    assert json.loads((run_dir / "summary.json").read_text())["frames"] == 768
+@pytest.mark.parametrize("background", [False, True])
+def test_a_run_stopped_on_patience_resumes_with_a_longer_one_as_if_run_with_it(tmp_path,
+                                                                               background):
+    # The run above, stopped by patience 2, resumed with patience 4: it goes on and stops
+    # where a run with patience 4 from the start does, with the same rows, episodes and
+    # policies. A background validation's result stops the run a batch or more after the
+    # frames it validated, when the next validation may be due: the resume sends that one.
+    common = ["collector.total_frames=4096", "trainer.early_stop.patience_from_success=null",
+              f"eval.background={str(background).lower()}"]
+    run_dir = train(tmp_path, "run", *common, "trainer.early_stop.patience=2")
+    stopped = json.loads((run_dir / "summary.json").read_text())
+    assert stopped["stop_reason"] == "no better validation success for 2 evaluations at 768 frames"
+    assert stopped["frames"] == (1024 if background else 768)
     result = shiprl(str(run_dir), "trainer.early_stop.patience=4", cwd=tmp_path,
                     module="shiprl.resume")
     assert result.returncode == 0, result.stderr[-3000:]
-    straight = train(tmp_path, "straight", "collector.total_frames=4096",
-                     "trainer.early_stop.patience=4", no_floor)
+    straight = train(tmp_path, "straight", *common, "trainer.early_stop.patience=4")
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["frames"] == 1280
     assert summary["stop_reason"] == "no better validation success for 4 evaluations at 1280 frames"
     straight_summary = json.loads((straight / "summary.json").read_text())
-    assert summary["stop_reason"] == straight_summary["stop_reason"]
-
-    def without_wall_time(rows):
-        return [{k: v for k, v in row.items() if k != "wall_time_s"} for row in rows]
-
+    assert (summary["stop_reason"], summary["frames"]) == (straight_summary["stop_reason"],
+                                                           straight_summary["frames"])
     assert [int(r["frames"]) for r in read_rows(run_dir / "evaluations.csv")] == [
         256, 512, 768, 1024, 1280]
-    assert without_wall_time(read_rows(run_dir / "evaluations.csv")) == without_wall_time(
-        read_rows(straight / "evaluations.csv"))
-    states = torch.randn(64, 4) * torch.tensor([300.0, 300.0, 3.0, 0.1])
-    torch.testing.assert_close(torch.jit.load(str(run_dir / "policy_last.pt"))(states),
-                               torch.jit.load(str(straight / "policy_last.pt"))(states))
+    assert without_wall_time(run_dir) == without_wall_time(straight)
+    assert read_rows(run_dir / "episodes.csv") == read_rows(straight / "episodes.csv")
+    same_policies(run_dir, straight)
 
 
 def test_patience_waits_for_the_best_validation_to_reach_its_floor(tmp_path):

@@ -226,6 +226,7 @@ class GreedyEvaluator(TrainerHookBase):
         self.stop_reason: str | None = None
         # the last recorded validation's frames and success: what an early stop judged
         self.last_evaluation: dict | None = None
+        self._stop_lifted = False  # a checkpoint's early stop lifted by the resumed rules
         self.trainer: Trainer | None = None
 
     def register(self, trainer: Trainer, name: str = "greedy_evaluator") -> None:
@@ -405,6 +406,16 @@ class GreedyEvaluator(TrainerHookBase):
         if self.stop_reason is not None and self.last_evaluation is not None:
             last = self.last_evaluation
             self.stop_reason = self._stop_rule(last["success_rate"], last["frames"])
+            self._stop_lifted = self.stop_reason is None
+
+    def validate_if_due(self) -> None:
+        """Once, as a resumed run whose early stop was lifted starts: validate now if a
+        validation is due at the checkpoint's frames. A background result taken at a due
+        validation stops the run before that validation is sent, so the run with the
+        resumed settings from the start would have sent it there."""
+        if self._stop_lifted:
+            self._stop_lifted = False
+            self()
 
 
 class StatelessHook(TrainerHookBase):

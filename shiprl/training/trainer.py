@@ -459,12 +459,13 @@ def prepare(cfg: DictConfig, run_dir: str | Path, resume: bool = False) -> Train
 def train(cfg: DictConfig, run_dir: str | Path, graph: TrainingGraph) -> dict:
     """Train until ``collector.total_frames`` (nothing to do for a finished run being
     resumed), then write the run's outputs."""
-    stopped = graph.evaluator.stop_reason is not None  # an early-stopped run being resumed
     if background_validation(cfg, graph.learner.device):
         graph.evaluator.start_worker(lend_core=torch.get_num_threads() >= usable_cores())
         if cfg.trainer.figures:  # their policy-free part, while the worker waits
             graph.evaluator.when_idle(figure_baselines, Path(run_dir))
     try:
+        graph.evaluator.validate_if_due()  # a resumed run whose early stop the resume lifted
+        stopped = graph.evaluator.stop_reason is not None  # an early-stopped run resumed
         if graph.trainer.collected_frames < cfg.collector.total_frames and not stopped:
             with graph.trainer.stop_on_signal():
                 graph.trainer.train()
