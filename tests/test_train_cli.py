@@ -498,6 +498,8 @@ def test_a_run_stopped_on_patience_resumes_with_a_longer_one_as_if_run_with_it(t
     assert without_wall_time(run_dir) == without_wall_time(straight)
     assert read_rows(run_dir / "episodes.csv") == read_rows(straight / "episodes.csv")
     same_policies(run_dir, straight)
+    for name in ("evaluations.csv", "episodes.csv"):  # one line ending, before the cut and after
+        assert b"\r" not in (run_dir / name).read_bytes(), name
 
 
 def test_patience_waits_for_the_best_validation_to_reach_its_floor(tmp_path):

@@ -30,7 +30,8 @@ EVAL_COLUMNS = ["frames", "episodes", "wall_time_s", "success_rate", "out_of_bou
 
 
 class CsvTable:
-    """An append-only CSV file whose rows can be cut back to a checkpointed count."""
+    """An append-only CSV file whose rows can be cut back to a checkpointed count. Every line
+    ends in ``\n``, the header's, the rows' and those kept by a cut alike."""
 
     def __init__(self, path: Path, columns: list[str]):
         self.path, self.columns = Path(path), columns
@@ -42,7 +43,7 @@ class CsvTable:
             self.path.write_text(",".join(self.columns) + "\n")
         if rows:
             with self.path.open("a", newline="") as f:
-                csv.writer(f).writerows(rows)
+                csv.writer(f, lineterminator="\n").writerows(rows)
 
     def truncate(self, n_rows: int) -> None:
         if not self.path.exists():
