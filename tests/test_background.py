@@ -397,19 +397,17 @@ def test_an_early_stop_is_judged_again_by_the_rules_of_the_resume(tmp_path, firs
     assert resumed.since_best == uninterrupted.since_best
 
 
-def test_a_checkpoint_written_before_the_last_evaluation_was_kept_reads_it_from_the_csv(
-        tmp_path):
-    # SAC_SEED_6 stopped on patience 3 at 0.952 (validation 11, 112,640 frames); the rows
-    # kept are the checkpoint's, not those a killed run wrote after it.
+def test_an_early_stop_is_judged_again_on_the_last_validation_the_checkpoint_covers(tmp_path):
+    # SAC_SEED_6 stopped on patience 3 at 0.89 (validation 11, 112,640 frames). A row a
+    # killed run wrote after the checkpoint (0.99) is cut, not judged: a target of 0.95
+    # with patience 4 goes on.
     stopped = _evaluator(tmp_path / "a", patience=3, patience_from=0.9)
     _validate(stopped, SAC_SEED_6)
     state = stopped.state_dict()
-    del state["last_evaluation"]
     with (tmp_path / "a" / "evaluations.csv").open("a") as f:
         f.write("122880,0,1.0,0.99,0.01,0.0,1000.0,0.0\n")  # after the checkpoint: cut
-    resumed = _evaluator(tmp_path / "a", patience=4, patience_from=0.9)
+    resumed = _evaluator(tmp_path / "a", stop_at=0.95, patience=4, patience_from=0.9)
     resumed.load_state_dict(state)
-    assert resumed.last_evaluation == {"frames": 112640, "success_rate": 0.89}
     assert resumed.stop_reason is None
     same = _evaluator(tmp_path / "a", patience=3, patience_from=0.9)
     same.load_state_dict(state)

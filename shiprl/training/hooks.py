@@ -225,8 +225,6 @@ class GreedyEvaluator(TrainerHookBase):
         self.best_state: dict | None = None
         self.since_best = 0
         self.stop_reason: str | None = None
-        # the last recorded validation's frames and success: what an early stop judged
-        self.last_evaluation: dict | None = None
         self._stop_lifted = False  # a checkpoint's early stop lifted by the resumed rules
         self.trainer: Trainer | None = None
 
@@ -357,7 +355,6 @@ class GreedyEvaluator(TrainerHookBase):
             self.since_best = 0
         else:
             self.since_best += 1
-        self.last_evaluation = {"frames": frames, "success_rate": success}
         reason = self._stop_rule(success, frames)
         if reason is not None:
             self.stop_reason = reason
@@ -383,30 +380,24 @@ class GreedyEvaluator(TrainerHookBase):
         return {"rows": self.rows, "last_frames": self.last_frames,
                 "first_target": dict(self.first_target), "best": self.best,
                 "best_state": self.best_state, "since_best": self.since_best,
-                "stop_reason": self.stop_reason, "pending": self.pending,
-                "last_evaluation": self.last_evaluation}
+                "stop_reason": self.stop_reason, "pending": self.pending}
 
     def load_state_dict(self, state: dict) -> None:
         """Restore the evaluator of a checkpoint. An early stop is judged again by this
         evaluator's rules: stopping changes nothing before it, so a run stopped on its
         target or patience and resumed with a higher target or a longer patience goes on as
         a run with those settings from the start would have (and stays stopped under the
-        same ones). A checkpoint written before ``last_evaluation`` was kept takes it from
-        the last row of ``evaluations.csv`` it covers."""
+        same ones). The validation the stop judged is the last row of ``evaluations.csv``
+        the checkpoint covers."""
         self.rows, self.last_frames = int(state["rows"]), int(state["last_frames"])
         self.first_target = dict(state["first_target"])
         self.best, self.best_state = state["best"], state["best_state"]
         self.since_best, self.stop_reason = int(state["since_best"]), state["stop_reason"]
         self.pending = state.get("pending")  # a checkpoint of before eval.background: none
         self.table.truncate(self.rows)
-        self.last_evaluation = state.get("last_evaluation")
-        row = self.table.last_row() if self.last_evaluation is None and self.rows else None
-        if row is not None:
-            self.last_evaluation = {"frames": int(row["frames"]),
-                                    "success_rate": float(row["success_rate"])}
-        if self.stop_reason is not None and self.last_evaluation is not None:
-            last = self.last_evaluation
-            self.stop_reason = self._stop_rule(last["success_rate"], last["frames"])
+        last = self.table.last_row() if self.stop_reason is not None else None
+        if last is not None:
+            self.stop_reason = self._stop_rule(float(last["success_rate"]), int(last["frames"]))
             self._stop_lifted = self.stop_reason is None
 
     def validate_if_due(self) -> None:
