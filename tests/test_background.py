@@ -317,22 +317,8 @@ def test_patience_counts_only_once_the_best_has_reached_its_floor(tmp_path, pati
                                                                   stop_at):
     """``GreedyEvaluator``'s early stop on patience, on a real run's validation successes:
     the number of the validation that stops it (None: none does)."""
-    from types import SimpleNamespace
-
-    from shiprl.training.hooks import GreedyEvaluator, RunClock
-
-    evaluator = GreedyEvaluator(torch.nn.Linear(2, 1), torch.zeros(1, 4), None, None, tmp_path,
-                                10240, SimpleNamespace(episodes=0), RunClock(),
-                                patience=patience, patience_from=floor)
-    stopped = None
-    for n, success in enumerate(SAC_SEED_6, start=1):
-        summary = {"success_rate": success, "out_of_bounds_rate": 1 - success,
-                   "timeout_rate": 0.0, "mean_steps_to_gate": 1000.0, "mean_return": 0.0}
-        evaluator._record(10240 * n, 0, summary, state={})
-        if evaluator.stop_reason is not None:
-            stopped = n
-            break
-    assert stopped == stop_at
+    evaluator = _evaluator(tmp_path, patience=patience, patience_from=floor)
+    assert _validate(evaluator, SAC_SEED_6) == stop_at
     if stop_at is not None:
         assert evaluator.stop_reason == (f"no better validation success for {patience} "
                                          f"evaluations at {10240 * stop_at} frames")
