@@ -128,6 +128,7 @@ class DDPGConfig(AlgoConfig):
     critic_lr: float = 1e-3
     actor_final_init: float = 3e-3
     critic_final_init: float = 3e-4
+    critic_norm: str = "none"
     fused_loss: bool = True
     actor_bound: float | None = 3.0
     actor_bound_coef: float = 1.0

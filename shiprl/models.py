@@ -168,22 +168,40 @@ class GaussianActorMean(nn.Module):
         return self.actor.max_rate * torch.tanh(self.preactivation(state))
 
 
+#: the critic's normalisation of its hidden layers (``algo.critic_norm``)
+CRITIC_NORMS = ("none", "layer")
+
+
 class DDPGCritic(nn.Module):
-    """Q(s, a): 400 then 300 ReLU; the (normalised) action enters at the second hidden layer."""
+    """Q(s, a): 400 then 300 ReLU; the (normalised) action enters at the second hidden layer.
+
+    ``norm="layer"`` puts a ``LayerNorm`` (with its gain and bias) on each hidden layer's
+    pre-activation, before the ReLU, as the critics of RLPD and BRO have it; ``"none"`` is
+    the paper's critic, whose parameters and names are unchanged."""
 
     def __init__(self, params: ShipParams, hidden=(400, 300), features: str = "state",
-                 final_init: float = 3e-4):
+                 final_init: float = 3e-4, norm: str = "none"):
         super().__init__()
+        if norm not in CRITIC_NORMS:
+            raise ValueError(f"critic norm {norm!r}: expected one of {CRITIC_NORMS}")
         self.features = StateFeatures(params, features)
         self.first = nn.Linear(self.features.out_features, hidden[0])
         self.second = nn.Linear(hidden[0] + 1, hidden[1])
         self.head = _small_uniform(nn.Linear(hidden[1], 1), final_init)
         self.max_rate = params.max_rate
+        self.norm = norm
+        if norm == "layer":
+            self.first_norm = nn.LayerNorm(hidden[0])
+            self.second_norm = nn.LayerNorm(hidden[1])
 
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        h = torch.relu(self.first(self.features(state)))
-        h = torch.relu(self.second(torch.cat((h, action / self.max_rate), -1)))
-        return self.head(h)
+        h = self.first(self.features(state))
+        if self.norm == "layer":
+            h = self.first_norm(h)
+        h = self.second(torch.cat((torch.relu(h), action / self.max_rate), -1))
+        if self.norm == "layer":
+            h = self.second_norm(h)
+        return self.head(torch.relu(h))
 
 
 MU_SQUASHES = ("tanh", "clip")

@@ -81,6 +81,30 @@ def test_targets_mask_terminal_states_and_bootstrap_truncated_ones(name):
     assert truncated > 1e4, truncated
 
 
+@pytest.mark.parametrize("name", ["ddpg", "td3", "sac"])
+def test_a_layer_normed_critic_trains_on_torchrls_own_loss(name):
+    """``algo.critic_norm=layer``: every critic (TD3's and SAC's twins too) and its target
+    carry the norm layers, the fused losses (written for the paper's critic) stand aside for
+    TorchRL's loss, whose targets still mask terminal states, and one update moves the norm
+    layers' gains."""
+    algo = learner(name, critic_norm="layer")
+    params = getattr(algo.loss, algo.critic_params)
+    targets = getattr(algo.loss, f"target_{algo.critic_params}")
+    for p in (params, targets):
+        assert ("module", "first_norm", "weight") in p.keys(True, True)
+    def fused(a):
+        return a.fuse(a.loss, a.actor_net, a.critic_net, a.cfg.gamma)
+
+    assert fused(algo) is None and fused(learner(name)) is not None
+    gain = params.get(("module", "second_norm", "weight")).detach().clone()
+    optim = torch.optim.Adam([g for group in algo.param_groups() for g in group["params"]],
+                             lr=1e-3)
+    losses = algo.compute_losses(batch(64, reward=1.0))
+    sum(v for k, v in losses.items() if k.startswith("loss_")).backward()
+    optim.step()
+    assert not torch.equal(params.get(("module", "second_norm", "weight")), gain)
+
+
 @pytest.mark.parametrize("name", sorted(CONFIGS))
 @pytest.mark.parametrize(("noise", "kind"), [("ou", OrnsteinUhlenbeckProcessModule),
                                              ("gaussian", AdditiveGaussianModule),

@@ -47,6 +47,39 @@ def test_critic_takes_the_action_at_its_second_hidden_layer():
     assert not torch.allclose(critic(s, a0), critic(s, a1))
 
 
+def test_a_layer_normed_critic_standardises_each_hidden_pre_activation_before_its_relu():
+    """With ``norm="layer"`` each hidden layer's pre-activation is standardised over its units
+    (mean 0, variance 1, eps 1e-5), then scaled and shifted by its gain and bias, then ReLU'd:
+    computed here by hand from the critic's own linear layers."""
+    critic = DDPGCritic(PARAMS, features="gate", norm="layer")
+    with torch.no_grad():
+        for norm in (critic.first_norm, critic.second_norm):  # gains and biases not 1 and 0
+            norm.weight.uniform_(0.5, 1.5)
+            norm.bias.uniform_(-0.5, 0.5)
+    s = states(16)
+    a = torch.linspace(-PARAMS.max_rate, PARAMS.max_rate, 16).unsqueeze(-1)
+
+    def standardised(z, norm):
+        mean = z.mean(-1, keepdim=True)
+        var = ((z - mean) ** 2).mean(-1, keepdim=True)
+        return (z - mean) / torch.sqrt(var + 1e-5) * norm.weight + norm.bias
+
+    with torch.no_grad():
+        z1 = critic.features(s) @ critic.first.weight.T + critic.first.bias
+        h1 = torch.relu(standardised(z1, critic.first_norm))
+        z2 = torch.cat((h1, a / PARAMS.max_rate), -1) @ critic.second.weight.T + critic.second.bias
+        h2 = torch.relu(standardised(z2, critic.second_norm))
+        expected = h2 @ critic.head.weight.T + critic.head.bias
+        torch.testing.assert_close(critic(s, a), expected, atol=1e-6, rtol=1e-5)
+    # The paper's critic has no norm layers, and its parameter names are unchanged.
+    plain = DDPGCritic(PARAMS)
+    assert not any(isinstance(m, torch.nn.LayerNorm) for m in plain.modules())
+    assert sorted(dict(plain.named_parameters())) == [
+        "first.bias", "first.weight", "head.bias", "head.weight", "second.bias", "second.weight"]
+    with pytest.raises(ValueError, match="batch"):
+        DDPGCritic(PARAMS, norm="batch")
+
+
 def test_naf_heads_are_initialised_small():
     net = NAFNetwork(PARAMS)
     for head in (net.value_head, net.mu_head, net.log_diag_head):

@@ -14,6 +14,7 @@ actor_lr: 1.0e-4             # actor learning rate (Adam)
 critic_lr: 1.0e-3            # critic learning rate (Adam)
 actor_final_init: 3.0e-3     # uniform init bound of the actor's last layer
 critic_final_init: 3.0e-4    # uniform init bound of the critic's last layer
+critic_norm: none            # none (the paper's) | layer: a LayerNorm on each of the critic's hidden layers, before the ReLU (TorchRL's loss then, not the fused one)
 fused_loss: true             # one shared critic pass (shiprl.algorithms.fused); false: TorchRL's loss as it is
 actor_bound: 3.0             # |the actor's pre-tanh output| beyond this is penalised, so tanh cannot saturate for good (null = off); chosen on validation (docs/results.md, "Choosing the defaults")
 actor_bound_coef: 1.0        # weight of that penalty, mean squared excess

@@ -21,6 +21,7 @@ learn_alpha: true            # tune alpha towards target_entropy (false: alpha s
 target_entropy: auto         # target policy entropy, nats of the rate in rad/s; auto = minus the action dimension on the action normalised to [-1, 1], as SB3 does (-1 + log(max_rate) = -2.34)
 actor_final_init: 3.0e-3     # uniform init bound of the actor's last layer
 critic_final_init: 3.0e-4    # uniform init bound of the critics' last layer
+critic_norm: none            # none (the paper's) | layer: a LayerNorm on each of the critics' hidden layers, before the ReLU (TorchRL's loss then, not the fused one)
 loss_function: l2            # critic regression loss: l2 (the paper's) | l1 | smooth_l1
 fused_loss: true             # SACLoss's losses with the critics' work shared (shiprl.algorithms.fused); false: TorchRL's loss as it is
 actor_bound: null            # |the actor's pre-tanh output| beyond this (e.g. 3) is penalised, so tanh cannot saturate for good (null = off)

@@ -16,6 +16,7 @@ actor_lr: 1.0e-4             # actor learning rate (Adam); the TD3 paper's 1e-3 
 critic_lr: 1.0e-3            # critics' learning rate (Adam)
 actor_final_init: 3.0e-3     # uniform init bound of the actor's last layer
 critic_final_init: 3.0e-4    # uniform init bound of the critics' last layer
+critic_norm: none            # none (the paper's) | layer: a LayerNorm on each of the critics' hidden layers, before the ReLU (TorchRL's loss then, not the fused one)
 policy_delay: 2              # the actor and the targets are updated every policy_delay-th step
 policy_noise: 0.2            # std of the target policy smoothing noise, on a / max_rate
 noise_clip: 0.5              # the smoothing noise is clipped to +-noise_clip, on a / max_rate

@@ -8,7 +8,7 @@ from torchrl.objectives import DDPGLoss
 
 from shiprl.algorithms.base import Algorithm
 from shiprl.algorithms.fused import PREACTIVATION, fused_ddpg_losses
-from shiprl.models import DDPGActor, DDPGCritic
+from shiprl.models import CRITIC_NORMS, DDPGActor, DDPGCritic
 from shiprl.objectives.saturation import saturation_penalty
 
 
@@ -34,7 +34,7 @@ class DDPG(Algorithm):
     def _critic(self) -> ValueOperator:
         algo = self.cfg
         critic = DDPGCritic(self.params, tuple(algo.critic_hidden), algo.features,
-                            algo.critic_final_init).to(self.device)
+                            algo.critic_final_init, algo.critic_norm).to(self.device)
         self.critic_net = critic
         return ValueOperator(critic, in_keys=["observation", "action"])
 
@@ -70,6 +70,8 @@ class DDPG(Algorithm):
 
     @classmethod
     def check_config(cls, algo, check):
+        check(algo.critic_norm in CRITIC_NORMS, "algo.critic_norm", algo.critic_norm,
+              f"one of {CRITIC_NORMS}")
         bound = algo.get("actor_bound")
         check(bound is None or bound > 0, "algo.actor_bound", bound, "a number > 0 or null (off)")
         check(algo.get("actor_bound_coef", 1.0) >= 0, "algo.actor_bound_coef",

@@ -215,14 +215,19 @@ def fused_ddpg_losses(loss, actor, critic, gamma: float) -> FusedDDPGLosses | No
     return FusedDDPGLosses(loss, actor, critic, gamma)
 
 
+def _paper_critic(critic) -> bool:
+    """The critic these losses are written for: the paper's, without norm layers."""
+    return (type(critic) is DDPGCritic and critic.norm == "none"
+            and critic.second.in_features == critic.first.out_features + 1)
+
+
 def _paper_networks(loss, actor, critic) -> bool:
     from torchrl.objectives.value import TD0Estimator
 
     return (isinstance(loss.value_estimator, TD0Estimator)
-            and type(actor) is DDPGActor and type(critic) is DDPGCritic
+            and type(actor) is DDPGActor and _paper_critic(critic)
             and loss.loss_function == "l2" and loss.reduction == "mean"
-            and len(actor.body) == 4
-            and critic.second.in_features == critic.first.out_features + 1)
+            and len(actor.body) == 4)
 
 
 def _twin_critic(features: torch.Tensor, action: torch.Tensor, w: list[torch.Tensor],
@@ -398,7 +403,7 @@ def fused_sac_losses(loss, actor, critic, gamma: float) -> FusedSACLosses | None
 
     if type(loss) is not SACLoss or type(actor) is not GaussianActor:
         return None
-    if type(critic) is not DDPGCritic or critic.second.in_features != critic.first.out_features + 1:
+    if not _paper_critic(critic):
         return None
     if (loss._version != 2 or loss.num_qvalue_nets != 2 or loss.loss_function != "l2"
             or loss.reduction != "mean" or loss.skip_done_states
