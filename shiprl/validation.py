@@ -233,6 +233,17 @@ def validate_config(cfg: DictConfig) -> None:
                "validation; trainer.early_stop.target_success=null turns it off)")
     _positive(cfg, "optimizer.eps")
     if "compile" in cfg:
+        if cfg.compile.get("cudagraphs"):
+            # a captured update replays what it recorded: the learning rate it was captured
+            # with, and TD errors written into its own copy of the batch
+            _check(cfg.trainer.get("lr_schedule", "constant") == "constant",
+                   "trainer.lr_schedule", cfg.trainer.get("lr_schedule"),
+                   "constant with compile.cudagraphs=true (a captured Adam step keeps the "
+                   "learning rate it was captured with)")
+            _check(cfg.prioritized_replay.alpha == 0, "prioritized_replay.alpha",
+                   cfg.prioritized_replay.alpha,
+                   "0 with compile.cudagraphs=true (the captured update cannot hand its TD "
+                   "errors back to the priorities)")
         try:
             CompileOptions.from_config(cfg.compile).check_device(device)
         except ValueError as err:

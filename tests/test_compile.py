@@ -286,9 +286,27 @@ def test_compile_options():
         CompileOptions(mode="fast")
     with pytest.raises(ValueError, match="cudagraphs=true is invalid on device cpu"):
         CompileOptions(cudagraphs=True).check_device("cpu")
+    # checked on a CUDA device's name, which needs no GPU to parse
+    with pytest.raises(ValueError, match="cudagraphs=true is invalid with compile.enabled=false"):
+        CompileOptions(cudagraphs=True).check_device("cuda")
+    CompileOptions(enabled=True, cudagraphs=True).check_device("cuda:1")
     cfg, learner, _ = _setup("ddpg")
     with pytest.raises(ValueError, match="CUDA graphs need a CUDA device"):
         _update_step(cfg, learner, {"cudagraphs": True})
+
+
+@pytest.mark.parametrize(("options", "device", "marks"), [
+    ({"enabled": True, "mode": "reduce-overhead"}, "cuda", True),
+    ({"enabled": True, "mode": "max-autotune"}, "cuda:0", True),
+    ({"enabled": True, "mode": "max-autotune-no-cudagraphs"}, "cuda", False),
+    ({"enabled": True, "mode": None}, "cuda", False),
+    ({"enabled": False, "mode": "reduce-overhead"}, "cuda", False),
+    ({"enabled": True, "mode": "reduce-overhead"}, "cpu", False),
+])
+def test_only_torch_compiles_own_cuda_graphs_mark_each_update(options, device, marks):
+    """torch.compile records CUDA graphs in reduce-overhead and max-autotune on a GPU, and
+    only there must each update mark a new step (its outputs are overwritten otherwise)."""
+    assert CompileOptions(**options).marks_steps(torch.device(device)) is marks
 
 
 def test_adam_kind():

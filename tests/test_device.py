@@ -74,6 +74,38 @@ def test_a_resume_may_name_the_device(tmp_path):
     assert summary["frames"] == 640 and summary["device"] == "cpu"
 
 
+def test_start_generators_saved_on_another_kind_of_device_are_reseeded_not_refused(
+        tmp_path, caplog):
+    """A GPU run resumed on the CPU hands the CPU environment a CUDA generator's state (16
+    bytes of Philox seed and offset), which torch refuses to load into a CPU generator (5056
+    bytes of Mersenne Twister); the resume reseeds it from that state instead, the same way
+    each time, and says so."""
+    from shiprl.training.trainer import build, env_generators
+
+    graph = build(compose_config([*TINY, "device=cpu"]), tmp_path)
+    streams = graph.trainer._modules["random_streams"]
+    (generator,) = env_generators(graph.trainer.collector.env)
+    saved = streams.state_dict()
+    assert saved["envs"][0].numel() == 5056
+    with pytest.raises(RuntimeError):  # what the resume would meet without the reseeding
+        torch.Generator().set_state(torch.zeros(16, dtype=torch.uint8))
+
+    def draws_after_loading(env_state):
+        streams.load_state_dict({**saved, "envs": [env_state]})
+        return torch.rand(4, generator=generator)
+
+    own = saved["envs"][0].clone()
+    expected = torch.rand(4, generator=torch.Generator().set_state(own))
+    assert torch.equal(draws_after_loading(own), expected)  # same device: restored exactly
+    assert "another kind of device" not in caplog.text
+    philox = torch.arange(16, dtype=torch.uint8)
+    first = draws_after_loading(philox)
+    assert "another kind of device" in caplog.text
+    assert torch.equal(draws_after_loading(philox), first)  # the same stream every time
+    assert not torch.equal(draws_after_loading(philox.flip(0)), first)
+    assert not torch.equal(first, expected)
+
+
 # ----------------------------------------------------------------------------- action check
 def test_the_environment_checks_actions_per_step_unless_told_not_to():
     bad = torch.tensor([[0.0], [float("nan")]])
@@ -184,6 +216,17 @@ def test_a_cuda_run_writes_files_that_load_on_the_cpu(tmp_path):
     assert policy(torch.tensor([[50.0, 50.0, 1.0, 0.0]])).device.type == "cpu"
     checkpoint, _ = usable_checkpoint(run_dir)
     assert checkpoint_frames(checkpoint) == summary["frames"]
+
+
+@needs_cuda
+def test_a_cpu_run_resumes_on_cuda(tmp_path):
+    """Every saved tensor comes back on the GPU (map_location): the generator states and
+    the recorded paths must still load."""
+    run_dir = train(tmp_path, "cpu", "device=cpu")
+    result = shiprl(str(run_dir), "collector.total_frames=640", "device=cuda", cwd=tmp_path,
+                    module="shiprl.resume")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert json.loads((run_dir / "summary.json").read_text())["device"].startswith("cuda")
 
 
 @needs_cuda

@@ -88,13 +88,27 @@ class CompileOptions:
         return cls(**{k: cfg[k] for k in cfg.keys()})
 
     def check_device(self, device: torch.device | str) -> None:
-        """CUDA graphs need CUDA: refuse them, with one line, on any other device."""
+        """CUDA graphs need CUDA, and capture the compiled update: refuse them, with one
+        line, on any other device or without ``compile.enabled``."""
         device = torch.device(device)
         if self.cudagraphs and device.type != "cuda":
             raise ValueError(
                 f"compile.cudagraphs=true is invalid on device {device}: CUDA graphs need a "
                 "CUDA device (set device=cuda, or compile.cudagraphs=false)"
             )
+        if self.cudagraphs and not self.enabled:
+            raise ValueError(
+                "compile.cudagraphs=true is invalid with compile.enabled=false: the graphs "
+                "capture the compiled update (set compile.enabled=true too)"
+            )
+
+    def marks_steps(self, device: torch.device) -> bool:
+        """Whether torch.compile itself records CUDA graphs (its reduce-overhead and
+        max-autotune modes on a GPU), whose outputs the next replay overwrites: each update
+        then begins with ``torch.compiler.cudagraph_mark_step_begin()`` and its losses are
+        cloned, as TorchRL's sota-implementations do."""
+        return (self.enabled and device.type == "cuda"
+                and self.mode in ("reduce-overhead", "max-autotune"))
 
 
 def adam_kind(optimizer: torch.optim.Optimizer) -> str:
@@ -159,10 +173,12 @@ class UpdateStep:
         self.params = [p for g in optimizer.param_groups for p in g["params"]]
         self.clip_norm = clip_norm
         self.target_update = None if target_update is None else ForeachSoftUpdate(target_update)
-        device = self.params[0].device
+        self.device = device = self.params[0].device
         self.options.check_device(device)
+        self._marks_steps = self.options.marks_steps(device)
         self._forward_backward: dict = {}
         self._apply: dict = {}
+        self._last_key = None  # the forward-backward the next apply follows
 
     # ------------------------------------------------------------------ the two halves
     def _make_forward_backward(self, applied, every_term: bool) -> Callable:
@@ -203,7 +219,8 @@ class UpdateStep:
         if self.options.cudagraphs:
             from tensordict.nn import CudaGraphModule
 
-            fn = CudaGraphModule(fn, warmup=5)
+            # on the parameters' GPU: its streams would otherwise be on the current one
+            fn = CudaGraphModule(fn, warmup=5, device=self.device)
         return fn
 
     # ------------------------------------------------------------------ one step
@@ -211,7 +228,7 @@ class UpdateStep:
                          every_term: bool = False):
         applied = self.algorithm.applied_losses(optim_step)
         applied = None if applied is None else tuple(applied)
-        key = (applied, every_term)
+        key = self._last_key = (applied, every_term)
         fn = self._forward_backward.get(key)
         if fn is None:
             fn = self._forward_backward[key] = self._make_forward_backward(applied, every_term)
@@ -220,9 +237,13 @@ class UpdateStep:
     def apply(self, optim_step: int) -> None:
         update_targets = (self.target_update is not None
                           and bool(self.algorithm.updates_targets(optim_step)))
-        fn = self._apply.get(update_targets)
+        # Under CUDA graphs the gradients an Adam step reads live in the memory pool of the
+        # forward-backward graph that wrote them, one pool per graph: each forward-backward
+        # gets its own apply graph, recorded right after it, so that it reads that pool.
+        key = (self._last_key, update_targets) if self.options.cudagraphs else update_targets
+        fn = self._apply.get(key)
         if fn is None:
-            fn = self._apply[update_targets] = self._make_apply(update_targets)
+            fn = self._apply[key] = self._make_apply(update_targets)
         fn()
 
     def step(self, batch: TensorDictBase, optim_step: int, where: str = "",
@@ -230,7 +251,11 @@ class UpdateStep:
         """One whole update; ``where`` (e.g. "(frame 1024)") goes into a refusal's message.
         The losses the step does not apply (TD3's actor on a critic-only step) are left out
         where the learner's losses can leave them out, unless ``every_term``."""
+        if self._marks_steps:
+            torch.compiler.cudagraph_mark_step_begin()
         losses, finite = self.forward_backward(batch, optim_step, every_term)
+        if self._marks_steps:
+            losses, finite = losses.clone(), finite.clone()
         if not bool(finite):  # the one host check of a step: refuse before applying
             self.optimizer.zero_grad(set_to_none=True)
             raise self._non_finite(losses, optim_step, where)

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import copy
 import csv
+import hashlib
+import logging
 import math
 import time
 from collections import deque
@@ -22,6 +24,8 @@ from torchrl.trainers import DefaultOptimizationStepper, Trainer, TrainerHookBas
 from shiprl.envs.dynamics import check_action
 from shiprl.evaluation.rollout import one_cpu_thread, rollout, summarize
 from shiprl.training.compile import CompileOptions, ForeachSoftUpdate, make_update
+
+log = logging.getLogger(__name__)
 
 EPISODE_COLUMNS = ["episode", "frames", "return", "length", "success", "out_of_bounds",
                    "timed_out"]
@@ -145,10 +149,11 @@ class EpisodeRecorder(TrainerHookBase):
         self.episodes = int(state["episodes"])
         self.recent_success.extend(state["recent_success"].tolist())
         self.recent_return.extend(state["recent_return"].tolist())
-        xy = state["path_xy"].numpy()
-        bounds = np.concatenate([[0], np.cumsum(state["path_lengths"].numpy())])
+        # .cpu(): a checkpoint loaded with map_location=cuda holds these on the GPU
+        xy = state["path_xy"].cpu().numpy()
+        bounds = np.concatenate([[0], np.cumsum(state["path_lengths"].cpu().numpy())])
         self.paths = [xy[a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-        self._pending = {int(ship): [path.numpy()]
+        self._pending = {int(ship): [path.cpu().numpy()]
                          for ship, path in state.get("pending", {}).items()}
         self.table.truncate(self.episodes)
 
@@ -595,14 +600,39 @@ class RandomStreams(TrainerHookBase):
         }
 
     def load_state_dict(self, state: dict) -> None:
-        torch.set_rng_state(state["torch"])
+        # torch takes generator states as CPU byte tensors only, and a checkpoint loaded
+        # with map_location=cuda holds them on the GPU
+        torch.set_rng_state(state["torch"].cpu())
         cuda = state.get("cuda") or []
         if cuda and torch.cuda.is_available() and len(cuda) == torch.cuda.device_count():
             torch.cuda.set_rng_state_all([s.cpu() for s in cuda])
-        for generator, saved in zip(self.generators(), state["envs"], strict=True):
-            generator.set_state(saved)
+        reseeded = [restore_generator(generator, saved.cpu())
+                    for generator, saved in zip(self.generators(), state["envs"], strict=True)]
+        if any(reseeded):
+            log.warning(
+                "the environments' start-state generators were saved on another kind of "
+                "device (%s here): their streams restart from seeds derived from the saved "
+                "states, so this resume draws other training starts than an uninterrupted "
+                "run would", self.generators()[0].device)
         self.collector._carrier = TensorDict.from_dict(
             state["carrier"], batch_size=list(state["carrier_batch"]))
+
+
+def restore_generator(generator: torch.Generator, saved: torch.Tensor) -> bool:
+    """Give ``generator`` its saved state; returns whether it had to be reseeded instead.
+
+    A CUDA generator's state (Philox: seed and offset, 16 bytes) and a CPU one's (Mersenne
+    Twister, 5056 bytes) cannot be loaded into each other, which is what a run trained on a
+    GPU and resumed on the CPU (or the reverse) asks. Such a generator is seeded from a hash
+    of the saved state instead: not the uninterrupted run's stream, but the same stream each
+    time that checkpoint is resumed on that kind of device.
+    """
+    if saved.numel() == generator.get_state().numel():
+        generator.set_state(saved)
+        return False
+    digest = hashlib.sha256(saved.numpy().tobytes()).digest()
+    generator.manual_seed(int.from_bytes(digest[:8], "little") >> 1)
+    return True
 
 
 class NonFiniteLossError(FloatingPointError):

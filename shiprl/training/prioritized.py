@@ -201,7 +201,8 @@ class PrioritizedSampler(Sampler):
         self._alpha, self._beta = float(state_dict["alpha"]), float(state_dict["beta"])
         self._eps = float(state_dict["eps"])
         self._max_priority = float(state_dict["max_priority"])
-        leaves = state_dict["leaves"].to(torch.float64)
+        # the trees live on the CPU, also when map_location=cuda loaded the checkpoint
+        leaves = state_dict["leaves"].to("cpu", torch.float64)
         self._sum.levels[-1] = leaves.clone()
         self._min.levels[-1] = torch.where(leaves > 0, leaves, float("inf"))
         self._sum.rebuild()
