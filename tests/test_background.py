@@ -157,6 +157,38 @@ def test_the_rollout_process_rolls_as_this_one_and_reports_its_failures():
         worker.close()
 
 
+def test_the_rollout_process_tests_an_exported_policy_on_the_cpu_whatever_its_device(
+        tmp_path):
+    """The training process tests policy.pt on the CPU, and random courses drawn on another
+    device differ: so the process, which validates on the run's device, tests the exported
+    policy_last.pt on the CPU too. Its device here is "meta", on which nothing can be rolled:
+    a test rolled there would fail."""
+    from shiprl.configs import compose_config
+    from shiprl.envs.task import observation_layout
+    from shiprl.evaluation.rollout import rollout
+    from shiprl.training.background import RolloutWorker
+    from shiprl.training.export import export_policy
+    from shiprl.training.trainer import make_learner
+    from shiprl.validation import reward_params, ship_params
+
+    cfg = compose_config(["task=random_course"])
+    params, reward = ship_params(cfg), reward_params(cfg)
+    greedy = make_learner(cfg, params).greedy
+    path = export_policy(greedy, params.max_rate, tmp_path / "policy_last.pt",
+                         observation_layout(params))
+    starts = torch.tensor([[100.0, 100.0, 0.5, 0.0], [500.0, 800.0, 1.0, 0.1]])
+    worker = RolloutWorker(greedy, params, reward, device="meta")
+    try:
+        worker.submit(str(path), starts, seed=3)
+        there = worker.result()
+    finally:
+        worker.close()
+    here = rollout(torch.jit.load(str(path)), starts, params, reward, seed=3)
+    assert list(there.outcome) == list(here.outcome)
+    assert there.steps.tolist() == here.steps.tolist()
+    assert there.returns.tolist() == here.returns.tolist()
+
+
 def test_a_script_without_a_main_guard_validates_in_the_background(tmp_path):
     """The second process does not run the parent's main script (``spawn`` would, and a
     script calling ``run`` at its top level would start training again in it)."""

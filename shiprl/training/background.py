@@ -3,7 +3,8 @@
 A validation rolls the greedy policy from 500 starts for up to thousands of steps: seconds of
 work every ``eval.every_frames`` frames, during which the training process would otherwise
 wait. :class:`RolloutWorker` runs those rollouts in a child process (``spawn``: no thread
-pool is forked) on the run's device and on one thread, as the training process rolls them
+pool is forked) on the run's device (an exported policy under test on the CPU, where the
+training process tests policy.pt) and on one thread, as the training process rolls them
 (``shiprl.evaluation.rollout.one_cpu_thread``), so that its results are those of the same
 rollout in the training process bit for bit. The child keeps a copy of the greedy
 policy; each request sends the weights to roll (or the path of an exported ``policy.pt``)
@@ -98,12 +99,14 @@ def _serve(conn, policy, params, reward, device: str, threads: int) -> None:
             else:
                 _, source, starts, seed = request
                 if isinstance(source, str):
-                    controller = torch.jit.load(source, map_location=device)
+                    # an exported policy under test: rolled on the CPU, as the training
+                    # process tests policy.pt, so that both see the same random courses
+                    controller, where = torch.jit.load(source, map_location="cpu"), "cpu"
                 else:
                     policy.load_state_dict({k: torch.from_numpy(v) for k, v in source.items()})
-                    controller = policy
+                    controller, where = policy, device
                 reply = ("ok", rollout(controller, torch.from_numpy(starts), params, reward,
-                                       seed=seed, device=device))
+                                       seed=seed, device=where))
         except Exception:  # sent to the parent, which raises it
             reply = ("error", traceback.format_exc())
         conn.send(reply)
