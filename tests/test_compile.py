@@ -309,6 +309,32 @@ def test_only_torch_compiles_own_cuda_graphs_mark_each_update(options, device, m
     assert CompileOptions(**options).marks_steps(torch.device(device)) is marks
 
 
+@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+def test_under_cuda_graphs_each_adam_step_follows_one_forward_backward_only(algo, monkeypatch):
+    """A recorded Adam step reads the gradients in the memory pool of the forward-backward
+    graph recorded before it: one Adam-step graph after two forward-backward graphs (DDPG's
+    every-term first step of a batch, TD3's critic-only steps) would read the wrong pool.
+    The graphs are replaced by a log of which function each call ran (no GPU needed)."""
+    cfg, learner, batch = _setup(algo)
+    step, _ = _update_step(cfg, learner)
+    step.options = CompileOptions(enabled=True, cudagraphs=True)  # as on a GPU
+    made, calls = {}, []
+
+    def wrap(fn):
+        made[fn] = len(made)
+        return lambda *args: (calls.append(made[fn]), fn(*args))[1]
+
+    monkeypatch.setattr(step, "_wrap", wrap)
+    for optim_step in range(6):
+        step(batch, optim_step, every_term=optim_step % 3 == 0)
+    follows: dict[int, set] = {}
+    for before, after in zip(calls[::2], calls[1::2], strict=True):
+        follows.setdefault(after, set()).add(before)
+    graphs = len(step._forward_backward)  # several forward-backward graphs, as on a GPU
+    assert (graphs == 2) if algo == "ddpg" else (graphs >= 3)
+    assert all(len(graphs) == 1 for graphs in follows.values()), follows
+
+
 def test_adam_kind():
     w = [torch.nn.Parameter(torch.zeros(2))]
     assert adam_kind(torch.optim.Adam(w)) == "for-loop"
