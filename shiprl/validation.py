@@ -236,8 +236,7 @@ def validate_config(cfg: DictConfig) -> None:
         if cfg.compile.get("cudagraphs"):
             # a captured update replays what it recorded: the learning rate it was captured
             # with, and TD errors written into its own copy of the batch
-            _check(cfg.trainer.get("lr_schedule", "constant") == "constant",
-                   "trainer.lr_schedule", cfg.trainer.get("lr_schedule"),
+            _check(schedule == "constant", "trainer.lr_schedule", schedule,
                    "constant with compile.cudagraphs=true (a captured Adam step keeps the "
                    "learning rate it was captured with)")
             _check(cfg.prioritized_replay.alpha == 0, "prioritized_replay.alpha",

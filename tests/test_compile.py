@@ -332,7 +332,7 @@ def test_under_cuda_graphs_each_adam_step_follows_one_forward_backward_only(algo
         follows.setdefault(after, set()).add(before)
     graphs = len(step._forward_backward)  # several forward-backward graphs, as on a GPU
     assert (graphs == 2) if algo == "ddpg" else (graphs >= 3)
-    assert all(len(graphs) == 1 for graphs in follows.values()), follows
+    assert all(len(before) == 1 for before in follows.values()), follows
 
 
 def test_adam_kind():

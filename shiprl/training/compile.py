@@ -178,7 +178,6 @@ class UpdateStep:
         self._marks_steps = self.options.marks_steps(device)
         self._forward_backward: dict = {}
         self._apply: dict = {}
-        self._last_key = None  # the forward-backward the next apply follows
 
     # ------------------------------------------------------------------ the two halves
     def _make_forward_backward(self, applied, every_term: bool) -> Callable:
@@ -224,23 +223,26 @@ class UpdateStep:
         return fn
 
     # ------------------------------------------------------------------ one step
-    def forward_backward(self, batch: TensorDictBase, optim_step: int,
-                         every_term: bool = False):
+    def _pass_key(self, optim_step: int, every_term: bool) -> tuple:
+        """Which forward-backward function a step runs: the losses it applies, and whether
+        it computes every term."""
         applied = self.algorithm.applied_losses(optim_step)
-        applied = None if applied is None else tuple(applied)
-        key = self._last_key = (applied, every_term)
+        return (None if applied is None else tuple(applied), every_term)
+
+    def forward_backward(self, batch: TensorDictBase, key: tuple):
         fn = self._forward_backward.get(key)
         if fn is None:
-            fn = self._forward_backward[key] = self._make_forward_backward(applied, every_term)
+            fn = self._forward_backward[key] = self._make_forward_backward(*key)
         return fn(batch)
 
-    def apply(self, optim_step: int) -> None:
+    def apply(self, optim_step: int, after: tuple) -> None:
+        """The Adam step and soft update following the forward-backward ``after``."""
         update_targets = (self.target_update is not None
                           and bool(self.algorithm.updates_targets(optim_step)))
         # Under CUDA graphs the gradients an Adam step reads live in the memory pool of the
         # forward-backward graph that wrote them, one pool per graph: each forward-backward
         # gets its own apply graph, recorded right after it, so that it reads that pool.
-        key = (self._last_key, update_targets) if self.options.cudagraphs else update_targets
+        key = (after, update_targets) if self.options.cudagraphs else update_targets
         fn = self._apply.get(key)
         if fn is None:
             fn = self._apply[key] = self._make_apply(update_targets)
@@ -253,13 +255,14 @@ class UpdateStep:
         where the learner's losses can leave them out, unless ``every_term``."""
         if self._marks_steps:
             torch.compiler.cudagraph_mark_step_begin()
-        losses, finite = self.forward_backward(batch, optim_step, every_term)
+        key = self._pass_key(optim_step, every_term)
+        losses, finite = self.forward_backward(batch, key)
         if self._marks_steps:
             losses, finite = losses.clone(), finite.clone()
         if not bool(finite):  # the one host check of a step: refuse before applying
             self.optimizer.zero_grad(set_to_none=True)
             raise self._non_finite(losses, optim_step, where)
-        self.apply(optim_step)
+        self.apply(optim_step, key)
         return losses
 
     __call__ = step

@@ -606,14 +606,15 @@ class RandomStreams(TrainerHookBase):
         cuda = state.get("cuda") or []
         if cuda and torch.cuda.is_available() and len(cuda) == torch.cuda.device_count():
             torch.cuda.set_rng_state_all([s.cpu() for s in cuda])
+        generators = self.generators()
         reseeded = [restore_generator(generator, saved.cpu())
-                    for generator, saved in zip(self.generators(), state["envs"], strict=True)]
+                    for generator, saved in zip(generators, state["envs"], strict=True)]
         if any(reseeded):
             log.warning(
                 "the environments' start-state generators were saved on another kind of "
                 "device (%s here): their streams restart from seeds derived from the saved "
                 "states, so this resume draws other training starts than an uninterrupted "
-                "run would", self.generators()[0].device)
+                "run would", generators[0].device)
         self.collector._carrier = TensorDict.from_dict(
             state["carrier"], batch_size=list(state["carrier_batch"]))
 
