@@ -599,23 +599,6 @@ def test_sac_under_the_current_and_only_it_takes_half_the_updates_per_frame():
     assert updates("task=current", "algo=sac", "trainer.updates_per_frame=0.5") == 0.5
 
 
-def test_sac_under_the_current_and_only_it_has_wider_critics():
-    """conf/algo_task/sac_current.yaml (docs/tasks.md); the command line wins."""
-    from shiprl.configs import compose_config
-
-    def critic(*overrides):
-        return list(compose_config(list(overrides)).algo.critic_hidden)
-
-    assert critic("task=current", "algo=sac") == [512, 512]
-    assert critic("task=current", "algo=sac", "init=fixed") == [512, 512]
-    assert critic("algo=sac") == [400, 300]  # the gate
-    for task in ("slalom", "random_course"):
-        assert critic(f"task={task}", "algo=sac") == [400, 300]
-    for algo in ("ddpg", "td3"):
-        assert critic("task=current", f"algo={algo}") == [400, 300]
-    assert critic("task=current", "algo=sac", "algo.critic_hidden=[64,64]") == [64, 64]
-
-
 def test_the_learner_task_settings_leave_the_other_learners_alone():
     from shiprl.configs import compose_config
 

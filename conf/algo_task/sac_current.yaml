@@ -18,8 +18,3 @@ trainer:
   # (0.9676 against 0.9634, lowest seed 0.958 against 0.954) and passed 0.27 points more of
   # 2000 held-out starts, with most of its late decline gone (docs/tasks.md).
   updates_per_frame: 0.125   # optimisation steps per collected frame (conf/config.yaml: 0.25)
-algo:
-  # Wider critics: over seeds 0-4 SAC validated 0.9688 against 0.9656 (lowest seed 0.968 against
-  # 0.958) and passed 0.31 points more of 2000 held-out starts (0.9611 against 0.9580); runs take
-  # about a fifth longer (docs/tasks.md, "Wider critics for SAC under the current").
-  critic_hidden: [512, 512]  # each critic's hidden layers (conf/algo/sac.yaml: [400, 300])
