@@ -6,5 +6,8 @@
 # 0-4, 0.9672 against 0.9652 on seeds 5-9; lowest 0.966 against 0.962 and 0.962 against
 # 0.954), and on 2000 held-out starts too (docs/training.md, "n-step returns"; chosen on
 # validation, the held-out and test starts read after).
+# Reward: the paper's (conf/config.yaml). The progress reward, seeds 0-4 (2026-12-25),
+# validated 0.9688 against 0.9684 and passed fewer held-out starts (0.9661 against 0.9671;
+# docs/training.md, "The progress reward for TD3 and SAC").
 collector:
   n_steps: 5                 # 5-step returns (conf/config.yaml, collector.n_steps)

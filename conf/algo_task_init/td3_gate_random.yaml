@@ -6,6 +6,9 @@
 # 0-4, 0.9700 against 0.9684 on seeds 5-9; lowest 0.970 against 0.968 and 0.964), and every
 # seed reached 97% validation, so the early stop ends the run sooner (docs/training.md,
 # "n-step returns"; chosen on validation, the test read after).
+# Reward: the paper's (conf/config.yaml). The progress reward, seeds 0-4 (2026-12-25),
+# validated as the paper's seed for seed (0.9712) and passed fewer held-out starts (0.9690
+# against 0.9701; docs/training.md, "The progress reward for TD3 and SAC").
 collector:
   n_steps: 5                 # 5-step returns (conf/config.yaml, collector.n_steps)
 # With 5-step returns every seed reaches 97% validation early (30,720-102,400 frames), and
